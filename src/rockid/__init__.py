@@ -1,0 +1,45 @@
+"""rockid: identify nonlinear roll-oscillation (wing rock, body rock) models.
+
+Public API (contract 4 of the design)::
+
+    rec = rockid.load_record("run.csv")            # or rockid.RollRecord(t, chi, u=None)
+    rec = rockid.simulate("delta80", dt=0.01, t_end=30, noise_std=0.01, seed=1)
+    res = rockid.identify(rec, method="bt", terms="chi,chidot,chidot*|chi|")
+    res.params; res.bse; res.conf_int(); print(res.summary())
+    res.model.simulate(t_end=60); res.model.limit_cycle()
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from .cases import CASES, get_case, simulate
+from .errors import (
+    ConvergenceError,
+    IdentifiabilityError,
+    InputError,
+    RecordError,
+    RockidError,
+    TermError,
+)
+from .estimators import available, get_estimator
+from .estimators.base import Estimator, Identification
+from .model import LimitCycle, RollModel
+from .records import RollRecord, load_record
+from .terms import Term, parse_terms
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "CASES", "ConvergenceError", "Estimator", "IdentifiabilityError", "Identification",
+    "InputError", "LimitCycle", "RecordError", "RockidError", "RollModel", "RollRecord",
+    "Term", "TermError", "available", "get_case", "get_estimator", "identify",
+    "load_record", "parse_terms", "simulate",
+]
+
+
+def identify(record: RollRecord, method: str = "bt",
+             terms: str | Any = "chi,chidot,chidot*|chi|", **settings: Any) -> Identification:
+    """Identify a model of ``terms`` from ``record`` with the named estimator."""
+    est = get_estimator(method, terms=terms, **settings)
+    return est.fit(record).result_

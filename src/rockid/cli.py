@@ -1,0 +1,117 @@
+"""The ``rockid`` command (contract 3 of the design).
+
+Exit status: 0 on success; 2 for bad usage or bad input (one line on stderr,
+no traceback unless ``--debug``); 1 for a method that failed, or whose answer
+should not be trusted, with the reason.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from .errors import InputError, RockidError
+
+
+def _add_record_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", help="CSV record with a header row (t, chi[, u])")
+    p.add_argument("--time-col", default="t", help="name of the time column (s)")
+    p.add_argument("--angle-col", default="chi", help="name of the roll-angle column")
+    p.add_argument("--input-col", default=None, help="name of the input column, if any")
+    p.add_argument("--degrees", action="store_true", help="the angle column is in degrees")
+
+
+def _parse_settings(items: Sequence[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise InputError(f"--set takes KEY=VALUE, got '{item}'")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .estimators import available
+
+    parser = argparse.ArgumentParser(prog="rockid", description=__doc__.splitlines()[0])
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("simulate", help="simulate a built-in case to CSV")
+    p.add_argument("--case", default="delta80")
+    p.add_argument("--dt", type=float, default=0.01)
+    p.add_argument("--t-end", type=float, default=30.0)
+    p.add_argument("--x0", type=float, default=0.1, help="initial roll angle from trim, rad")
+    p.add_argument("--v0", type=float, default=0.0, help="initial roll rate, rad/s")
+    p.add_argument("--noise-std", type=float, default=0.0, help="white noise on chi, rad")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("-o", "--output", required=True, help="CSV file to write")
+
+    p = sub.add_parser("identify", help="identify a model from a record")
+    _add_record_args(p)
+    p.add_argument("--method", default="bt", choices=available())
+    p.add_argument("--terms", default="chi,chidot,chidot*|chi|",
+                   help="comma-separated term names, poly:N or poly:N+abs")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="an estimator setting, e.g. --set regressors=literal")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    return parser
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .cases import simulate
+
+    rec = simulate(args.case, dt=args.dt, t_end=args.t_end, x0=args.x0, v0=args.v0,
+                   noise_std=args.noise_std, seed=args.seed)
+    rec.to_csv(args.output)
+    print(f"wrote {rec.n} samples of case {args.case} to {args.output}", file=sys.stderr)
+    return 0
+
+
+def _cmd_identify(args: argparse.Namespace) -> int:
+    from . import identify
+    from .records import load_record
+
+    rec = load_record(args.file, time_col=args.time_col, angle_col=args.angle_col,
+                      input_col=args.input_col, degrees=args.degrees)
+    res = identify(rec, method=args.method, terms=args.terms, **_parse_settings(args.set))
+    if args.json:
+        print(res.to_json())
+    else:
+        print(res.summary())
+    if not res.trusted:
+        for w in res.warnings:
+            print(f"rockid: warning: {w}", file=sys.stderr)
+        return 1
+    return 0
+
+
+_COMMANDS = {"simulate": _cmd_simulate, "identify": _cmd_identify}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return _COMMANDS[args.command](args)
+    except RockidError as exc:
+        if args.debug:
+            raise
+        print(f"rockid: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except (OSError, MemoryError) as exc:
+        if args.debug:
+            raise
+        print(f"rockid: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

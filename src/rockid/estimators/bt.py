@@ -1,0 +1,420 @@
+"""The B–T frequency-domain optimal estimator of Tan & Lan.
+
+Steps (the paper's summary, items 1–7):
+
+1. fit window from the first to the last refined extremum (no extrapolation);
+2–4. amplitude A(t), its rate Adot and the phase theta(t), omega = thetadot,
+   each from one spline through the extrema (:mod:`rockid.signal`);
+5. C1 = -omega_d^2, C2 = 2 Adot/A; with these the optimality equations
+   (28)–(29) are solved exactly by a = A, mu = Adot/A, f = 0 (findings §1), so
+   F = C1 q + C2 q' in closed form. For any other C1, C2 (constants, arrays,
+   callables) Eqs. (28)–(29) are integrated as an implicit ODE in (a, theta)
+   with scipy's BDF, the algebraic pair solved for (mu, omega) at each step by
+   Newton continued from the previous root; the linearised growth rate of a
+   deviation in a is monitored and the solve refuses where it is unstable
+   (growing records, findings §3);
+6. f(t) from Eq. (31) and F = C1 q + C2 q' + f;
+7. F fitted with Eq. (32) by least squares on the trial solution
+   q = a cos(theta), q' = a (mu cos - omega sin): with the first-harmonic
+   (describing-function) projection of each term (default, findings §2) and
+   with the literal regressors (reported beside it).
+
+omega_d is read as the frequency for which the closed-form phase rate equals
+the measured one: omega_d^2 = omega^2 + mu^2 (the paper leaves it implicit;
+taking omega_d = omega instead biases D1 by mu^2).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConvergenceError, IdentifiabilityError, InputError
+from ..records import RollRecord
+from ..signal import Envelope, Extrema, dominant_omega, envelope, find_extrema, noise_std
+from ..terms import Term, design_matrix, harmonic_matrix
+from .base import Estimator, Identification
+
+__all__ = ["BTEstimator", "bt_equations", "estimate_trim"]
+
+
+def bt_equations(mu: np.ndarray, omega: np.ndarray, a: np.ndarray, A: np.ndarray,
+                 Adot: np.ndarray, C1: np.ndarray, C2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Residuals of Eqs. (28) and (29) (left side minus right side)."""
+    h1 = 2 * mu * omega - C2 * omega
+    h2 = omega**2 - mu**2 + C1 + C2 * mu
+    d11 = omega**2 - mu**2 + C1 - C2 * mu
+    d12 = 2 * mu * omega + C2 * omega
+    e = 1 - A / a
+    g = mu - Adot / a
+    r28 = d11 * h1 + d12 * h2 - (-mu * omega * e - omega * g)
+    r29 = -d12 * h1 + d11 * h2 - (-(1 + omega**2) * e + mu * g)
+    return r28, r29
+
+
+def estimate_trim(ext: Extrema) -> tuple[float, float]:
+    """(trim, standard error): mid-line between the spline of maxima and of minima.
+
+    The plain mean of a record over a partial cycle, or of a growing one, is
+    not its centre; the average of the upper and lower envelopes is.
+    """
+    from scipy.interpolate import CubicSpline
+
+    hi = ext.sign > 0
+    if hi.sum() < 3 or (~hi).sum() < 3:
+        return 0.0, math.inf
+    upper = CubicSpline(ext.t[hi], ext.x[hi])
+    lower = CubicSpline(ext.t[~hi], ext.x[~hi])
+    t0 = max(ext.t[hi][0], ext.t[~hi][0])
+    t1 = min(ext.t[hi][-1], ext.t[~hi][-1])
+    tk = ext.t[(ext.t >= t0) & (ext.t <= t1)]
+    if tk.size < 2:
+        return 0.0, math.inf
+    mid = 0.5 * (upper(tk) + lower(tk))
+    se = float(np.std(mid) / math.sqrt(mid.size)) if mid.size > 1 else math.inf
+    return float(np.mean(mid)), max(se, ext.value_std / math.sqrt(mid.size))
+
+
+class BTEstimator(Estimator):
+    """Frequency-domain optimal (B–T) estimator, Eqs. (28)–(32).
+
+    Parameters
+    ----------
+    terms : the model terms of Eq. (32) (odd terms only: even ones have no
+        first harmonic and the method cannot see them).
+    regressors : ``"harmonic"`` (default; findings §2) or ``"literal"``.
+    solver : ``"auto"`` (closed form with the step-5 C's, BDF otherwise),
+        ``"closed"`` or ``"dae"``.
+    C1, C2 : ``"step5"`` (C1 = -omega_d^2, C2 = 2 Adot/A), a number, an array
+        on the record's samples, or a callable of t.
+    omega_source : ``"peaks"`` (periods between extrema) or ``"spectrum"``
+        (the paper's DFT option: one constant frequency).
+    trim : ``"auto"`` (estimated from the envelopes, removed only where it
+        is significant), ``"mean"`` (the paper's step 7), or a number (rad).
+    extrema : ``"both"`` maxima and minima (twice the envelope samples) or
+        ``"peaks"`` (maxima only, as the paper).
+    envelope_correction : map extremum magnitudes to the envelope of
+        a cos(theta) (an extremum of a growing wave lies below its envelope).
+    rtol, atol : tolerances of the BDF solve (the paper used 1e-6).
+    """
+
+    name = "bt"
+    supports_regression = True
+
+    def __init__(self, terms: str | tuple[Term, ...] = "chi,chidot,chidot*|chi|",
+                 regressors: str = "harmonic", solver: str = "auto",
+                 C1: str | float | np.ndarray | Callable = "step5",
+                 C2: str | float | np.ndarray | Callable = "step5",
+                 omega_source: str = "peaks", trim: str | float = "auto",
+                 extrema: str = "both", envelope_correction: bool = True,
+                 rtol: float = 1e-6, atol: float = 1e-9) -> None:
+        self.terms = terms
+        self.regressors = regressors
+        self.solver = solver
+        self.C1 = C1
+        self.C2 = C2
+        self.omega_source = omega_source
+        self.trim = trim
+        self.extrema = extrema
+        self.envelope_correction = envelope_correction
+        self.rtol = rtol
+        self.atol = atol
+
+    def _preload(self) -> None:
+        import scipy.interpolate  # noqa: F401
+
+        if self.solver == "dae" or not (_is_step5(self.C1) and _is_step5(self.C2)):
+            import scipy.integrate  # noqa: F401
+
+    # ------------------------------------------------------------------------------
+    def _check_settings(self, terms: tuple[Term, ...]) -> None:
+        for key, allowed in (("regressors", ("harmonic", "literal")),
+                             ("solver", ("auto", "closed", "dae")),
+                             ("omega_source", ("peaks", "spectrum")),
+                             ("extrema", ("both", "peaks"))):
+            if getattr(self, key) not in allowed:
+                raise InputError(f"bt: {key}={getattr(self, key)!r} is not one of "
+                                 f"{', '.join(allowed)}")
+        bad = [t.name for t in terms if t.is_input]
+        if bad:
+            raise IdentifiabilityError(f"bt: terms {', '.join(bad)} need an input; the B–T "
+                                       "method is for free oscillations: use ee, oe or sindy")
+
+    def trial(self, record: RollRecord) -> dict[str, Any]:
+        """Steps 1–6: the trial solution and the forcing function on the fit window.
+
+        Returns a dict with t, q, qdot, a, mu, omega, theta, A, Adot, C1, C2,
+        f, F, trim and the solver's diagnostics.
+        """
+        t_all, chi = record.t, record.chi
+        sigma = noise_std(chi)
+        omega0, share = dominant_omega(t_all, chi)
+        if share < 0.2 or not omega0 > 0:
+            raise _no_oscillation(share)
+        # refined extrema do not depend on the crossing level, so one search serves
+        # both the trim estimate and the envelope
+        ext = find_extrema(t_all, chi, omega0=omega0, noise=sigma, center=float(np.median(chi)))
+        trim, trim_se = self._trim(ext, chi)
+        ext.x = ext.x - trim
+        expected = int(record.duration * omega0 / math.pi)
+        if ext.n < 6 <= expected // 2:
+            from ..errors import RecordError
+
+            raise RecordError(f"the record does not oscillate: {ext.n} extrema stand above the "
+                              f"noise where an oscillation at {omega0:.3g} rad/s would give "
+                              f"about {expected}")
+        if self.extrema == "peaks":
+            keep = ext.sign > 0
+            ext.t, ext.x, ext.sign = ext.t[keep], ext.x[keep], ext.sign[keep]
+        env = envelope(ext, correct_phase=self.envelope_correction)
+        inside = (t_all >= env.t0) & (t_all <= env.t1)
+        t = t_all[inside]
+        A = env.A(t)
+        if np.any(A <= 0):
+            raise ConvergenceError("bt: the amplitude envelope crosses zero; the record is "
+                                   "not an oscillation the method can follow")
+        Adot = env.Adot(t)
+        theta = env.theta(t)
+        omega_obs = env.omega(t) if self.omega_source == "peaks" else np.full(t.size, omega0)
+        mu_env = Adot / A
+        step5 = _is_step5(self.C1) and _is_step5(self.C2)
+        C1 = -(omega_obs**2 + mu_env**2) if _is_step5(self.C1) else _coef_on(self.C1, t, t_all)
+        C2 = 2 * mu_env if _is_step5(self.C2) else _coef_on(self.C2, t, t_all)
+        solver = self.solver if self.solver != "auto" else ("closed" if step5 else "dae")
+        if solver == "closed" and not step5:
+            raise InputError("bt: the closed-form solution holds only for the step-5 C1, C2; "
+                             "use solver='dae' for other values")
+        diag: dict[str, Any] = {"solver": solver, "noise_std_est": sigma,
+                                "n_extrema": int(ext.n), "omega_spectrum": omega0,
+                                "trim_se": trim_se}
+        if solver == "closed":
+            a, mu, omega = A, mu_env, omega_obs
+        else:
+            a, theta, mu, omega, dae_diag = _solve_dae(t, env, C1, C2, theta[0], omega_obs,
+                                                       self.rtol, self.atol)
+            diag.update(dae_diag)
+        q = a * np.cos(theta)
+        qdot = a * (mu * np.cos(theta) - omega * np.sin(theta))
+        h1 = 2 * mu * omega - C2 * omega
+        h2 = omega**2 - mu**2 + C1 + C2 * mu
+        f = -(a / 2) * (2 * h1 * np.sin(theta) + 2 * h2 * np.cos(theta))  # Eqs. (26), (27), (31)
+        F = C1 * q + C2 * qdot + f
+        return {"t": t, "q": q, "qdot": qdot, "a": a, "mu": mu, "omega": omega, "theta": theta,
+                "A": A, "Adot": Adot, "C1": C1, "C2": C2, "f": f, "F": F, "trim": trim,
+                "envelope": env, "diagnostics": diag}
+
+    def regression(self, record: RollRecord, terms: tuple[Term, ...],
+                   regressors: str | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+        """(X, y, trial): the linear regression F = X D that step 7 solves."""
+        tr = self.trial(record)
+        kind = regressors or self.regressors
+        if kind == "harmonic":
+            X = harmonic_matrix(terms, tr["q"], tr["qdot"], tr["a"], tr["omega"], tr["mu"])
+        else:
+            X = design_matrix(terms, tr["q"], tr["qdot"])
+        return X, tr["F"], tr
+
+    def _trim(self, ext: Extrema, chi: np.ndarray) -> tuple[float, float]:
+        if isinstance(self.trim, (int, float)) and not isinstance(self.trim, bool):
+            return float(self.trim), 0.0
+        if self.trim == "mean":
+            return float(np.mean(chi)), 0.0
+        if self.trim != "auto":
+            raise InputError(f"bt: trim={self.trim!r}; use 'auto', 'mean' or a number (rad)")
+        trim, se = estimate_trim(ext)
+        scale = float(np.ptp(chi))
+        # symmetric records: the estimate is rounding-level; leave them alone
+        if abs(trim) <= max(3 * se, 1e-5 * scale):
+            return 0.0, se
+        return trim, se
+
+    def _fit(self, record: RollRecord, terms: tuple[Term, ...]) -> Identification:
+        self._check_settings(terms)
+        X_h, F, tr = self.regression(record, terms, "harmonic")
+        X_l = design_matrix(terms, tr["q"], tr["qdot"])
+        diag = tr["diagnostics"]
+        warnings: list[str] = []
+        trusted = True
+        dead = [terms[j].name for j in range(len(terms))
+                if not np.any(np.abs(X_h[:, j]) > 0)]
+        if self.regressors == "harmonic" and dead:
+            raise IdentifiabilityError(
+                f"bt: {', '.join(dead)} ha{'s' if len(dead) == 1 else 've'} no first harmonic, "
+                "so the harmonic B–T fit cannot see them; drop them or use ee/oe")
+        fits = {}
+        for kind, X in (("harmonic", X_h), ("literal", X_l)):
+            coef, *_ = np.linalg.lstsq(X, F, rcond=None)
+            resid = F - X @ coef
+            fits[kind] = {"coefficients": {t.name: float(c) for t, c in zip(terms, coef)},
+                          "lse": float(np.mean(resid**2)), "_coef": coef,
+                          "condition": _condition(X)}
+        chosen = fits[self.regressors]
+        cond = chosen["condition"]
+        if cond > 1e8:
+            trusted = False
+            warnings.append(f"bt: the {self.regressors} regressors are nearly collinear "
+                            f"(condition number {cond:.2g}); some terms are confounded")
+        if diag["n_extrema"] < 8:
+            warnings.append(f"bt: only {diag['n_extrema']} extrema; the envelope is poorly "
+                            "resolved")
+        om = tr["omega"]
+        spread = float(np.ptp(om) / np.mean(om))
+        diag.update({
+            "n_samples": int(tr["t"].size),
+            "fit_window": [float(tr["t"][0]), float(tr["t"][-1])],
+            "regressors": self.regressors,
+            "lse": chosen["lse"],
+            "omega_mean": float(np.mean(om)),
+            "omega_spread": spread,
+            "mu_range": [float(np.min(tr["mu"])), float(np.max(tr["mu"]))],
+            "amplitude_range": [float(np.min(tr["a"])), float(np.max(tr["a"]))],
+            "harmonic": {k: v for k, v in fits["harmonic"].items() if not k.startswith("_")},
+            "literal": {k: v for k, v in fits["literal"].items() if not k.startswith("_")},
+        })
+        if spread > 0.3:
+            warnings.append(f"bt: the frequency varies by {100 * spread:.0f}% over the record; "
+                            "the averaging assumes a near-constant frequency")
+        return Identification(self.name, terms, chosen["_coef"], trim=tr["trim"],
+                              diagnostics=diag, warnings=warnings, trusted=trusted)
+
+
+# -- helpers -------------------------------------------------------------------------
+def _no_oscillation(share: float) -> InputError:
+    from ..errors import RecordError
+
+    return RecordError(f"the record does not oscillate: its dominant frequency holds only "
+                       f"{100 * share:.0f}% of the power; the B–T method needs a wing-rock "
+                       "oscillation")
+
+
+def _is_step5(c: Any) -> bool:
+    return isinstance(c, str) and c == "step5"
+
+
+def _coef_on(c: Any, t: np.ndarray, t_all: np.ndarray) -> np.ndarray:
+    if isinstance(c, str):
+        raise InputError(f"bt: C1/C2={c!r}; use 'step5', a number, an array or a callable")
+    if callable(c):
+        return np.asarray(c(t), dtype=float) * np.ones(t.size)
+    arr = np.asarray(c, dtype=float)
+    if arr.ndim == 0:
+        return np.full(t.size, float(arr))
+    if arr.shape != t_all.shape:
+        raise InputError(f"bt: a C1/C2 array needs one value per sample ({t_all.size})")
+    return np.interp(t, t_all, arr)
+
+
+def _condition(X: np.ndarray) -> float:
+    norms = np.linalg.norm(X, axis=0)
+    if np.any(norms == 0):
+        return math.inf
+    s = np.linalg.svd(X / norms, compute_uv=False)
+    return float(s[0] / s[-1]) if s[-1] > 0 else math.inf
+
+
+class _Roots:
+    """Newton on Eqs. (28)–(29) for (mu, omega) at given (t, a), continued from the last root."""
+
+    def __init__(self, env: Envelope, C1: Callable, C2: Callable, omega_ref: Callable) -> None:
+        self.env, self.C1, self.C2, self.omega_ref = env, C1, C2, omega_ref
+        self.last: tuple[float, float] | None = None
+
+    def __call__(self, t: float, a: float) -> tuple[float, float]:
+        A = float(self.env.A(t))
+        Adot = float(self.env.Adot(t))
+        c1, c2 = float(self.C1(t)), float(self.C2(t))
+        seeds = ([self.last] if self.last else []) + [(Adot / a, float(self.omega_ref(t)))]
+        for seed in seeds:
+            z = _newton(np.array(seed, dtype=float), a, A, Adot, c1, c2)
+            if z is not None:
+                self.last = (float(z[0]), float(z[1]))
+                return self.last
+        if abs(Adot / A) < 0.02 * float(self.omega_ref(t)):
+            raise ConvergenceError(
+                f"bt: Eqs. (28)-(29) are singular at t={t:.4g} s, where the oscillation neither "
+                f"grows nor decays (mu = {Adot / A:.2g}/s; their Jacobian vanishes like mu^2): "
+                "the DAE path follows only a transient; cut the record before the limit cycle "
+                "or use the step-5 closed form")
+        raise ConvergenceError(f"bt: no root of Eqs. (28)-(29) near the previous solution at "
+                               f"t={t:.4g} s; the optimality equations lost their solution")
+
+
+def _newton(z: np.ndarray, a: float, A: float, Adot: float, c1: float, c2: float,
+            tol: float = 1e-12) -> np.ndarray | None:
+    def g(v: np.ndarray) -> np.ndarray:
+        r1, r2 = bt_equations(v[0], v[1], a, A, Adot, c1, c2)
+        return np.array([r1, r2])
+
+    for _ in range(40):
+        r = g(z)
+        jac = np.empty((2, 2))
+        for j in range(2):
+            dz = np.zeros(2)
+            dz[j] = 1e-7 * max(1.0, abs(z[j]))
+            jac[:, j] = (g(z + dz) - g(z - dz)) / (2 * dz[j])
+        try:
+            step = np.linalg.solve(jac, r)
+        except np.linalg.LinAlgError:
+            return None
+        z = z - step
+        if not np.all(np.isfinite(z)) or z[1] <= 0:
+            return None
+        if np.max(np.abs(step)) < tol * max(1.0, float(np.max(np.abs(z)))):
+            return z
+    return None
+
+
+def _solve_dae(t: np.ndarray, env: Envelope, C1: np.ndarray, C2: np.ndarray, theta0: float,
+               omega_obs: np.ndarray, rtol: float, atol: float):
+    """Integrate Eqs. (28)–(29) as G(y', y, t) = 0 for y = (a, theta) with scipy's BDF."""
+    from scipy.integrate import solve_ivp
+
+    def interp(vals: np.ndarray) -> Callable[[float], float]:
+        return lambda tt: float(np.interp(tt, t, vals))
+
+    roots = _Roots(env, interp(C1), interp(C2), interp(omega_obs))
+
+    def rhs(tt: float, y: np.ndarray) -> list[float]:
+        mu, om = roots(tt, float(y[0]))
+        return [mu * y[0], om]
+
+    a0 = float(env.A(t[0]))
+    roots(t[0], a0)  # the consistent initial (mu0, omega0) of step 6
+    try:
+        sol = solve_ivp(rhs, (t[0], t[-1]), [a0, theta0], method="BDF", t_eval=t,
+                        rtol=rtol, atol=atol)
+    except ConvergenceError:
+        raise
+    if not sol.success or sol.y.shape[1] != t.size:
+        raise ConvergenceError(f"bt: the BDF solve of Eqs. (28)-(29) failed: {sol.message}")
+    a, theta = sol.y
+    if np.any(a <= 0):
+        raise ConvergenceError("bt: the DAE amplitude a(t) reached zero; the solution is spurious")
+    mu = np.empty(t.size)
+    om = np.empty(t.size)
+    rate = np.empty(t.size)
+    roots.last = None
+    for i, (ti, ai) in enumerate(zip(t, a)):
+        mu[i], om[i] = roots(ti, ai)
+        saved = roots.last
+        da = 1e-6 * ai
+        up = roots(ti, ai + da)[0] * (ai + da)
+        roots.last = saved
+        dn = roots(ti, ai - da)[0] * (ai - da)
+        roots.last = saved
+        rate[i] = (up - dn) / (2 * da)  # d(adot)/da: growth rate of a deviation in a
+    gain = float(np.trapezoid(np.maximum(rate, 0.0), t))
+    r28, r29 = bt_equations(mu, om, a, env.A(t), env.Adot(t), C1, C2)
+    drift = float(np.max(np.abs(a / env.A(t) - 1)))
+    diag = {"dae_max_residual": float(max(np.max(np.abs(r28)), np.max(np.abs(r29)))),
+            "dae_log_amplification": gain, "dae_max_rate": float(np.max(rate)),
+            "dae_drift_a_over_A": drift}
+    if gain > math.log(100.0):
+        raise ConvergenceError(
+            f"bt: Eqs. (28)-(29) are unstable along this record (a deviation in a grows by "
+            f"e^{gain:.3g}, peak rate {np.max(rate):.3g}/s; growing records have rate ~ 1/(8 mu)); "
+            "the DAE solution is not reliable: use the step-5 C's (closed form)")
+    return a, theta, mu, om, diag

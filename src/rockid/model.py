@@ -1,0 +1,278 @@
+"""RollModel: the algebraic roll-moment model of Eq. (32) and what it predicts.
+
+    chi'' = F(x, x', u),   x = chi - trim,   F = sum_k D_k term_k(x, x', u)
+
+Simulation uses scipy's DOP853 with tight tolerances (the |chi| kinks are
+handled by step-size control); limit cycles come from long simulation (with
+extrema located by events on chidot = 0) and from first-harmonic balance.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+from .records import RollRecord
+from .terms import Term, parse_terms
+
+__all__ = ["RollModel", "LimitCycle"]
+
+
+@dataclass
+class LimitCycle:
+    """A periodic orbit: chi = mean + amplitude cos(omega t) to first harmonic."""
+
+    amplitude: float
+    omega: float
+    mean: float
+    stable: bool
+    method: str
+    converged: bool = True
+    harmonic: dict[str, float] | None = None  # the first-harmonic-balance estimate
+    difference: dict[str, float] | None = None  # simulation minus harmonic balance
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: v for k, v in asdict(self).items() if v is not None}
+
+
+class RollModel:
+    """Terms + coefficients (+ trim). ``params`` is a Series indexed by term name."""
+
+    def __init__(self, terms: str | Iterable[str | Term], coefficients: Sequence[float] | Any,
+                 trim: float = 0.0) -> None:
+        self.terms: tuple[Term, ...] = parse_terms(terms)
+        if isinstance(coefficients, dict):
+            try:
+                coefficients = [coefficients[t.name] for t in self.terms]
+            except KeyError as exc:
+                raise InputError(f"no coefficient given for term {exc.args[0]}") from None
+        coef = np.asarray(coefficients, dtype=float).reshape(-1)
+        if coef.size != len(self.terms):
+            raise InputError(f"{len(self.terms)} terms but {coef.size} coefficients")
+        if not np.all(np.isfinite(coef)):
+            raise InputError("a model coefficient is NaN or infinite")
+        self.coefficients = coef
+        self.trim = float(trim)
+
+    # -- views -----------------------------------------------------------------------
+    @property
+    def names(self) -> list[str]:
+        return [t.name for t in self.terms]
+
+    @property
+    def params(self):  # pandas imported only when asked for
+        import pandas as pd
+
+        return pd.Series(self.coefficients, index=self.names, name="coefficient")
+
+    def coef(self, name: str, default: float = 0.0) -> float:
+        term = parse_terms(name)[0]
+        for t, c in zip(self.terms, self.coefficients):
+            if t == term:
+                return float(c)
+        return default
+
+    @property
+    def needs_input(self) -> bool:
+        return any(t.is_input for t in self.terms)
+
+    def with_coefficients(self, changes: dict[str, float], add: bool = False) -> RollModel:
+        """A copy with some coefficients set (or increased, ``add=True``); new terms appended."""
+        terms = list(self.terms)
+        coef = list(self.coefficients)
+        for name, value in changes.items():
+            term = parse_terms(name)[0]
+            if term in terms:
+                i = terms.index(term)
+                coef[i] = coef[i] + value if add else value
+            else:
+                terms.append(term)
+                coef.append(value)
+        return RollModel(terms, coef, self.trim)
+
+    def __repr__(self) -> str:
+        body = " ".join(f"{c:+.6g}*{t.name}" for t, c in zip(self.terms, self.coefficients))
+        trim = f", trim={self.trim:g}" if self.trim else ""
+        return f"RollModel(chi'' = {body}{trim})"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"terms": self.names,
+                "coefficients": {n: float(c) for n, c in zip(self.names, self.coefficients)},
+                "trim": self.trim}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RollModel:
+        try:
+            terms = data["terms"]
+            coefs = data["coefficients"]
+        except (KeyError, TypeError):
+            raise InputError("a model needs 'terms' and 'coefficients' "
+                             "(the JSON that identify --json writes)") from None
+        if isinstance(coefs, dict):
+            coefs = [coefs[n] for n in terms]
+        return cls(terms, coefs, float(data.get("trim", 0.0) or 0.0))
+
+    # -- dynamics --------------------------------------------------------------------
+    def moment(self, chi: np.ndarray, chidot: np.ndarray,
+               u: np.ndarray | None = None) -> np.ndarray:
+        """F = chi'' predicted by the model on given samples (chi absolute, trim removed here)."""
+        x = np.asarray(chi, dtype=float) - self.trim
+        out = np.zeros(np.broadcast(x, np.asarray(chidot)).shape)
+        for term, c in zip(self.terms, self.coefficients):
+            out = out + c * term.evaluate(x, chidot, u)
+        return out
+
+    def _scalar_rhs(self, u_fn: Callable[[float], float] | None) -> Callable:
+        # Plain-float evaluation: far cheaper than numpy on scalars in the solver loop.
+        pairs = [(c, t.p, t.q, t.r, t.s, t.m) for t, c in zip(self.terms, self.coefficients)]
+        if any(m for *_, m in pairs) and u_fn is None:
+            raise InputError("the model has an input term u; pass u= to simulate")
+
+        def rhs(t: float, y: np.ndarray) -> list[float]:
+            x, v = float(y[0]), float(y[1])
+            ax, av = abs(x), abs(v)
+            uu = u_fn(t) if u_fn is not None else 0.0
+            acc = 0.0
+            for c, p, q, r, s, m in pairs:
+                val = c
+                if p:
+                    val *= x**p
+                if q:
+                    val *= v**q
+                if r:
+                    val *= ax**r
+                if s:
+                    val *= av**s
+                if m:
+                    val *= uu
+                acc += val
+            return [v, acc]
+
+        return rhs
+
+    def simulate(self, t_end: float = 30.0, dt: float = 0.01, x0: float = 0.1, v0: float = 0.0,
+                 *, t: np.ndarray | None = None, u: np.ndarray | Callable | None = None,
+                 noise_std: float = 0.0, seed: int | None = 0, rtol: float = 1e-11,
+                 atol: float = 1e-13) -> RollRecord:
+        """Integrate from (x0, v0) (x0 measured from the trim) and sample every dt.
+
+        ``u`` is an array on the sample grid (linearly interpolated) or a
+        callable of t. White noise of ``noise_std`` rad is added to chi with
+        ``numpy.random.default_rng(seed)``.
+        """
+        from scipy.integrate import solve_ivp
+
+        if t is None:
+            if dt <= 0 or t_end <= 0:
+                raise InputError("dt and t_end must be positive")
+            n = int(round(t_end / dt)) + 1
+            t = np.arange(n) * dt
+        t = np.asarray(t, dtype=float)
+        u_fn, u_arr = _input_function(u, t)
+        sol = solve_ivp(self._scalar_rhs(u_fn), (t[0], t[-1]), [x0, v0], method="DOP853",
+                        t_eval=t, rtol=rtol, atol=atol)
+        if not sol.success or sol.y.shape[1] != t.size:
+            raise InputError(f"simulation failed ({sol.message}); the model may diverge")
+        chi = sol.y[0] + self.trim
+        if noise_std:
+            chi = chi + np.random.default_rng(seed).normal(0.0, noise_std, chi.size)
+        meta = {"model": self.to_dict(), "x0": x0, "v0": v0, "noise_std": noise_std,
+                "seed": seed, "chidot_true": sol.y[1]}
+        return RollRecord(t, chi, u_arr, meta, check_units=False)
+
+    # -- limit cycles ------------------------------------------------------------------
+    def limit_cycle(self, method: str = "simulation", x0: float | None = None,
+                    t_max: float = 400.0) -> LimitCycle | None:
+        """The limit cycle, by long simulation (default) or first-harmonic balance.
+
+        ``simulation`` starts from ``x0`` (default: the harmonic-balance
+        amplitude, else 0.1 rad), runs until the extrema repeat to 1e-9 rad,
+        and reports the harmonic-balance estimate and the difference beside
+        it. Returns None when the motion decays or diverges.
+        """
+        if method not in ("simulation", "harmonic"):
+            raise InputError(f"unknown limit-cycle method '{method}'; use simulation or harmonic")
+        hb = self.harmonic_balance()
+        stable_hb = [c for c in hb if c.stable]
+        if method == "harmonic":
+            return stable_hb[-1] if stable_hb else None
+        if x0 is None:
+            x0 = stable_hb[-1].amplitude if stable_hb else 0.1
+        cyc = _simulate_cycle(self, x0, t_max)
+        if cyc is None:
+            return None
+        if stable_hb:
+            ref = min(stable_hb, key=lambda c: abs(c.amplitude - cyc.amplitude))
+            cyc.harmonic = {"amplitude": ref.amplitude, "omega": ref.omega, "mean": ref.mean}
+            cyc.difference = {"amplitude": cyc.amplitude - ref.amplitude,
+                              "omega": cyc.omega - ref.omega, "mean": cyc.mean - ref.mean}
+        return cyc
+
+    def harmonic_balance(self, a_max: float = 3.0) -> list[LimitCycle]:
+        """Every first-harmonic-balance limit cycle with amplitude below ``a_max`` rad.
+
+        Solves, for x = m + a cos(th), x' = -a w sin(th): mean of F = 0,
+        cos-part of F = -a w^2, sin-part of F = 0 (zero net damping). Stable
+        where the equivalent damping falls as the amplitude grows.
+        """
+        from .harmonic import balance
+
+        return balance(self, a_max)
+
+
+def _input_function(u: np.ndarray | Callable | None, t: np.ndarray):
+    if u is None:
+        return None, None
+    if callable(u):
+        return u, np.array([u(ti) for ti in t], dtype=float)
+    arr = np.asarray(u, dtype=float)
+    if arr.shape != t.shape:
+        raise InputError(f"u has {arr.size} samples but the time grid has {t.size}")
+    return (lambda tt: float(np.interp(tt, t, arr))), arr
+
+
+def _simulate_cycle(model: RollModel, x0: float, t_max: float) -> LimitCycle | None:
+    from scipy.integrate import solve_ivp
+
+    if model.needs_input:
+        raise InputError("a forced model (input term u) has no free limit cycle")
+    rhs = model._scalar_rhs(None)
+
+    def turn(t: float, y: np.ndarray) -> float:  # chidot = 0: an extremum of chi
+        return y[1]
+
+    def blowup(t: float, y: np.ndarray) -> float:
+        return 50.0 - abs(y[0])
+
+    blowup.terminal = True
+    y = np.array([x0, 0.0])
+    t0 = 0.0
+    tops: list[tuple[float, float]] = []
+    converged = False
+    while t0 < t_max and not converged:
+        sol = solve_ivp(rhs, (t0, t0 + 40.0), y, method="DOP853", rtol=1e-11, atol=1e-13,
+                        events=(turn, blowup))
+        if sol.t_events[1].size:
+            return None  # diverges
+        tops.extend(zip(sol.t_events[0], sol.y_events[0][:, 0]))
+        y, t0 = sol.y[:, -1], sol.t[-1]
+        ext = [v for _, v in tops]
+        if len(ext) >= 8:
+            if 0.5 * abs(ext[-1] - ext[-2]) < 1e-7:
+                return None  # decays to rest
+            # converged when the last two cycles repeat
+            converged = abs(ext[-1] - ext[-3]) < 1e-9 and abs(ext[-2] - ext[-4]) < 1e-9
+    if len(tops) < 8:
+        return None
+    ext = np.array([v for _, v in tops[-4:]])
+    times = np.array([tt for tt, _ in tops[-5:]])  # 5 extrema span two periods
+    hi, lo = ext.max(), ext.min()
+    return LimitCycle(amplitude=float(0.5 * (hi - lo)),
+                      omega=float(4 * math.pi / (times[-1] - times[0])),
+                      mean=float(0.5 * (hi + lo) + model.trim), stable=True,
+                      method="simulation", converged=bool(converged))

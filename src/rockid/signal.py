@@ -1,0 +1,257 @@
+"""Signal tools: noise level, dominant frequency, sub-sample extrema, envelope.
+
+The B–T method's steps 1–4 (peaks, amplitude A(t), its rate Adot, the local
+frequency) live here. Findings §4 decides the details: extrema are refined
+below the sample step, A and Adot come from one interpolant, and so do the
+phase theta and omega = thetadot; nothing is extrapolated past the first and
+last extremum.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import RecordError
+
+__all__ = ["noise_std", "dominant_omega", "find_extrema", "Extrema", "Envelope", "envelope"]
+
+# 8th differences: the noise gain is sqrt(C(16, 8)); a smooth oscillation
+# sampled 40+ times a period contributes (omega dt)^8 * A, far below any noise.
+_DIFF_ORDER = 8
+_DIFF_GAIN = math.sqrt(math.comb(2 * _DIFF_ORDER, _DIFF_ORDER))
+
+
+def noise_std(x: np.ndarray) -> float:
+    """Robust white-noise standard deviation of x (MAD of its 8th differences)."""
+    d = np.diff(np.asarray(x, dtype=float), _DIFF_ORDER)
+    if d.size < 8:
+        return 0.0
+    return float(np.median(np.abs(d - np.median(d))) / 0.6744897501960817 / _DIFF_GAIN)
+
+
+def dominant_omega(t: np.ndarray, x: np.ndarray) -> tuple[float, float]:
+    """(omega, share): the spectral peak, rad/s, and the share of power near it.
+
+    Hann window, 8-fold zero padding and a parabola through the log-magnitude
+    at the peak bin. Non-uniform samples are linearly resampled first. A share
+    near 0 means no dominant oscillation.
+    """
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    n = t.size
+    dt = (t[-1] - t[0]) / (n - 1)
+    xs = np.interp(t[0] + dt * np.arange(n), t, x)
+    xs = (xs - xs.mean()) * np.hanning(n)
+    nfft = 1 << int(math.ceil(math.log2(8 * n)))
+    mag = np.abs(np.fft.rfft(xs, nfft))
+    freqs = 2 * math.pi * np.fft.rfftfreq(nfft, dt)
+    k = int(np.argmax(mag[1:])) + 1
+    if mag[k] <= 0:
+        return 0.0, 0.0
+    if 1 <= k < mag.size - 1 and mag[k - 1] > 0 and mag[k + 1] > 0:
+        la, lb, lc = np.log(mag[k - 1 : k + 2])
+        shift = 0.5 * (la - lc) / (la - 2 * lb + lc)
+    else:
+        shift = 0.0
+    omega = float(freqs[k] + shift * (freqs[1] - freqs[0]))
+    power = mag**2
+    near = np.abs(freqs - omega) < 0.25 * omega
+    return omega, float(power[near].sum() / power.sum())
+
+
+@dataclass
+class Extrema:
+    """Refined extrema: times, values (trim not removed) and sign (+1 max, -1 min)."""
+
+    t: np.ndarray
+    x: np.ndarray
+    sign: np.ndarray
+    value_std: float  # standard error of one refined value from the noise level
+
+    @property
+    def n(self) -> int:
+        return int(self.t.size)
+
+
+def _refine(t: np.ndarray, x: np.ndarray, idx: np.ndarray, hw: int,
+            degree: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Extrema of local least-squares polynomials on samples i-hw .. i+hw, all at once."""
+    offs = np.arange(-hw, hw + 1)
+    win = idx[:, None] + offs[None, :]
+    tau = t[win] - t[idx][:, None]
+    scale = np.maximum(np.abs(tau[:, :1]), np.abs(tau[:, -1:]))
+    s = tau / scale
+    vander = s[:, :, None] ** np.arange(degree + 1)
+    gram = np.einsum("kmi,kmj->kij", vander, vander)
+    rhs = np.einsum("kmi,km->ki", vander, x[win])
+    c = np.linalg.solve(gram, rhs[:, :, None])[:, :, 0]
+    powers = np.arange(degree + 1)
+    dc = c[:, 1:] * powers[1:]
+    ddc = dc[:, 1:] * powers[1:-1]
+    z = np.zeros(idx.size)
+    for _ in range(30):  # Newton on p'(s) = 0 from the sample extremum
+        d1 = np.sum(dc * z[:, None] ** powers[:-1], axis=1)
+        d2 = np.sum(ddc * z[:, None] ** powers[:-2], axis=1)
+        step = d1 / d2
+        z = z - step
+        if np.all(np.abs(step) < 1e-14):
+            break
+    ok = np.abs(z) <= 1.0  # else no extremum inside the window: keep the sample
+    z = np.where(ok, z, 0.0)
+    val = np.sum(c * z[:, None] ** powers, axis=1)
+    tk = t[idx] + z * scale[:, 0]
+    return np.where(ok, tk, t[idx]), np.where(ok, val, x[idx])
+
+
+def find_extrema(t: np.ndarray, x: np.ndarray, *, omega0: float | None = None,
+                 noise: float | None = None, center: float = 0.0) -> Extrema:
+    """Maxima and minima of x about ``center``, one per half-cycle, refined below the step.
+
+    Half-cycles are told apart by crossings of ``center`` with hysteresis
+    (3 noise standard deviations of a lightly smoothed copy), so noise makes
+    no spurious extrema. Each is refined by a local polynomial: a quartic
+    through 5 samples on clean data; a least-squares quartic over +-0.15
+    period when there is noise. Extrema at the record's ends (partial
+    half-cycles) are dropped.
+    """
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    n = t.size
+    dt = (t[-1] - t[0]) / (n - 1)
+    if omega0 is None:
+        omega0, _ = dominant_omega(t, x)
+    if not omega0 > 0:
+        raise RecordError("the record does not oscillate: no dominant frequency found")
+    period_samples = 2 * math.pi / omega0 / dt
+    sigma = noise_std(x) if noise is None else float(noise)
+    y = x - center
+    scale = float(np.max(np.abs(y)))
+    clean = sigma <= 1e-6 * scale
+    if clean:
+        hw, ys = 2, y
+    else:
+        hw = max(3, int(round(0.15 * period_samples)))
+        k = max(1, int(round(period_samples / 12)))
+        ys = np.convolve(y, np.ones(2 * k + 1) / (2 * k + 1), mode="same")
+    band = 3.0 * sigma / math.sqrt(1 if clean else 2 * int(round(period_samples / 12)) + 1)
+    band = max(band, 1e-12 * scale)
+    state = np.zeros(n, dtype=int)
+    state[ys > band] = 1
+    state[ys < -band] = -1
+    # carry the last definite state through the band (hysteresis)
+    idx = np.where(state != 0, np.arange(n), 0)
+    np.maximum.accumulate(idx, out=idx)
+    state = state[idx]
+    change = np.flatnonzero(np.diff(state) != 0) + 1
+    starts = np.r_[0, change]
+    ends = np.r_[change, n]
+    picks, signs = [], []
+    for a, b in zip(starts, ends):
+        s = state[a]
+        if s == 0:
+            continue
+        i = a + int(np.argmax(s * ys[a:b]))
+        # a partial half-cycle at either end has its "extremum" on the boundary
+        if a == 0 or b == n or i - hw < 0 or i + hw >= n:
+            continue
+        if hw > 2:  # on noisy data the smoothed argmax can be a sample or two off
+            j0, j1 = max(i - 2, hw), min(i + 3, n - hw)
+            if j1 > j0:
+                i = j0 + int(np.argmax(s * y[j0:j1]))
+        picks.append(i)
+        signs.append(s)
+    idx = np.array(picks, dtype=int)
+    if idx.size:
+        times, values = _refine(t, y, idx, hw)
+    else:
+        times, values = np.empty(0), np.empty(0)
+    value_std = 0.0 if clean else sigma * math.sqrt(3.5 / (2 * hw + 1))
+    return Extrema(times, values + center, np.array(signs, dtype=int), value_std)
+
+
+@dataclass
+class Envelope:
+    """A(t), Adot(t), theta(t), omega(t) on [t0, t1], from one interpolant each.
+
+    ``A`` is a spline through the extremum magnitudes (a smoothing spline,
+    weights from the noise, when there is noise) and Adot its derivative;
+    ``theta`` a spline through the extremum phases k pi, and omega its
+    derivative.
+    """
+
+    t0: float
+    t1: float
+    _A: object
+    _theta: object
+    extrema: Extrema
+    smoothed: bool
+
+    def A(self, t: np.ndarray) -> np.ndarray:
+        return self._A(t)
+
+    def Adot(self, t: np.ndarray) -> np.ndarray:
+        return self._A(t, 1)
+
+    def theta(self, t: np.ndarray) -> np.ndarray:
+        return self._theta(t)
+
+    def omega(self, t: np.ndarray) -> np.ndarray:
+        return self._theta(t, 1)
+
+
+def envelope(ext: Extrema, center: float = 0.0, correct_phase: bool = True) -> Envelope:
+    """The envelope of an oscillation from its refined extrema (steps 2–4 of the paper).
+
+    With ``correct_phase`` the extremum magnitudes are mapped to the envelope
+    of q = A cos(theta): an extremum of a growing or decaying oscillation
+    sits where tan(theta) = mu / omega, at |q| = A / sqrt(1 + (mu/omega)^2).
+    """
+    from scipy.interpolate import CubicSpline, make_smoothing_spline
+
+    one_kind = ext.n > 0 and bool(np.all(ext.sign == ext.sign[0]))
+    if ext.n < (4 if one_kind else 6):
+        raise RecordError(f"only {ext.n} usable extrema found; the method needs at least 3 "
+                          "oscillation cycles: give a longer record")
+    tk = ext.t
+    mag = np.abs(ext.x - center)
+    if np.all(ext.sign == ext.sign[0]):
+        spacing = 2 * np.pi  # maxima only (or minima only)
+    elif np.all(np.diff(ext.sign) != 0):
+        spacing = np.pi
+    else:
+        raise RecordError("extrema do not alternate between maxima and minima; the record "
+                          "is not a single-frequency oscillation about its trim")
+    phase = spacing * np.arange(ext.n) + (0.0 if ext.sign[0] > 0 else np.pi)
+    smoothed = ext.value_std > 0
+    if smoothed:
+        w = np.full(ext.n, 1.0 / ext.value_std**2)
+        fit_a = make_smoothing_spline(tk, mag, w=w)
+        theta = make_smoothing_spline(tk, phase)
+        a_spl = _SplineView(fit_a)
+        th_spl = _SplineView(theta)
+    else:
+        a_spl = CubicSpline(tk, mag)
+        th_spl = CubicSpline(tk, phase)
+    if correct_phase:
+        mu = a_spl(tk, 1) / a_spl(tk)
+        om = th_spl(tk, 1)
+        mag = mag * np.sqrt(1.0 + (mu / om) ** 2)
+        if smoothed:
+            a_spl = _SplineView(make_smoothing_spline(tk, mag, w=w))
+        else:
+            a_spl = CubicSpline(tk, mag)
+    return Envelope(float(tk[0]), float(tk[-1]), a_spl, th_spl, ext, smoothed)
+
+
+class _SplineView:
+    """Call a BSpline as f(t) or f(t, nu) like CubicSpline."""
+
+    def __init__(self, spl: object) -> None:
+        self._spl = spl
+        self._der = spl.derivative()
+
+    def __call__(self, t: np.ndarray, nu: int = 0) -> np.ndarray:
+        return self._spl(t) if nu == 0 else self._der(t)

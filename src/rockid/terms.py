@@ -1,0 +1,304 @@
+"""The term library of the algebraic roll-moment model, the paper's Eq. (32).
+
+A term is a monomial ``chi^p * chidot^q * |chi|^r * |chidot|^s`` (optionally
+times the input ``u``, or the constant ``1``). Names follow contract 1 of the
+design: ``chi``, ``chidot``, ``chidot*|chi|``, ``chi^2``, ``chi*chidot``, ...
+
+Besides evaluating a term on (chi, chidot), each term has a *first-harmonic
+projection* for the trial solution of the B–T method, q = a cos(theta),
+q' = -a omega sin(theta) (Eq. 8, 11 with mu' = 0): the describing-function
+coefficients (cc, cs) such that the first harmonic of the term is
+``cc * q + cs * q'``. The harmonic B–T estimator regresses F(t) on these
+(findings §2); e.g. ``chidot*|chi|`` -> cc = 0, cs = 4 a / (3 pi).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import TermError
+
+__all__ = [
+    "Term",
+    "parse_term",
+    "parse_terms",
+    "poly_terms",
+    "term_names",
+    "design_matrix",
+    "harmonic_matrix",
+    "first_harmonic_numeric",
+    "KNOWN_EXAMPLES",
+]
+
+# Shown when a name is not understood.
+KNOWN_EXAMPLES = (
+    "1, u, chi, chidot, chidot*|chi|, chi^2, chi*chidot, chidot^2, chi^3, "
+    "chi^2*chidot, chi*chidot^2, chidot^3, chi^4, ..., chidot*|chidot|, chi*|chi|; "
+    "or poly:N, poly:N+abs"
+)
+
+_FACTOR = re.compile(r"^(\|chidot\||\|chi\||chidot|chi|u|1)(?:\^(\d+))?$")
+
+
+@dataclass(frozen=True, order=True)
+class Term:
+    """chi^p * chidot^q * |chi|^r * |chidot|^s * u^m (m is 0 or 1)."""
+
+    p: int = 0
+    q: int = 0
+    r: int = 0
+    s: int = 0
+    m: int = 0
+
+    # -- names -------------------------------------------------------------
+    @property
+    def name(self) -> str:
+        parts = []
+        for base, power in (("chi", self.p), ("chidot", self.q), ("|chi|", self.r),
+                            ("|chidot|", self.s), ("u", self.m)):
+            if power == 1:
+                parts.append(base)
+            elif power > 1:
+                parts.append(f"{base}^{power}")
+        return "*".join(parts) if parts else "1"
+
+    def __str__(self) -> str:
+        return self.name
+
+    @property
+    def degree(self) -> int:
+        """Total degree in the state (chi, chidot), |.| factors included."""
+        return self.p + self.q + self.r + self.s
+
+    @property
+    def is_constant(self) -> bool:
+        return self.degree == 0 and self.m == 0
+
+    @property
+    def is_input(self) -> bool:
+        return self.m > 0
+
+    @property
+    def is_analytic(self) -> bool:
+        """False for the non-analytic |.| terms."""
+        return self.r == 0 and self.s == 0
+
+    @property
+    def is_odd(self) -> bool:
+        """Odd in (chi, chidot) -> (-chi, -chidot): the only terms with a first harmonic.
+
+        The |.| factors are even, so parity is that of p + q.
+        """
+        return (self.p + self.q) % 2 == 1 and self.m == 0
+
+    # -- evaluation ----------------------------------------------------------
+    def evaluate(self, chi: np.ndarray, chidot: np.ndarray,
+                 u: np.ndarray | None = None) -> np.ndarray:
+        """The term's value on the state (and input) samples."""
+        chi = np.asarray(chi, dtype=float)
+        chidot = np.asarray(chidot, dtype=float)
+        out = np.ones(np.broadcast(chi, chidot).shape)
+        if self.p:
+            out = out * chi**self.p
+        if self.q:
+            out = out * chidot**self.q
+        if self.r:
+            out = out * np.abs(chi) ** self.r
+        if self.s:
+            out = out * np.abs(chidot) ** self.s
+        if self.m:
+            if u is None:
+                raise TermError(f"term '{self.name}' needs an input column u; "
+                                "the record has none (load it with --input-col)")
+            out = out * np.asarray(u, dtype=float) ** self.m
+        return out
+
+    # -- first harmonic ------------------------------------------------------
+    def harmonic(self, a: np.ndarray, omega: np.ndarray,
+                 mu: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """First-harmonic coefficients (cc, cs) on the trial solution of Eqs. (8), (11).
+
+        For q = a cos(th), q' = a (mu cos(th) - omega sin(th)) with a, mu, omega
+        frozen over a cycle (the B–T assumption mu' = omega' = 0), the first
+        harmonic of the term is ``cc * q + cs * q'``. With mu = 0 these are the
+        classical describing-function coefficients (``chidot*|chi|``:
+        cc = 0, cs = 4 a / (3 pi)). Terms without |chidot| are projected in
+        closed form through
+        ∫_0^{2pi} cos^m sin^n |cos|^r = 2 B((m+r+1)/2, (n+1)/2) (m, n even);
+        |chidot| terms by quadrature split at their kinks.
+        """
+        if self.m:
+            raise TermError(f"term '{self.name}' depends on the input u and has no "
+                            "first-harmonic projection; the B–T method is for free records")
+        a, omega, mu = np.broadcast_arrays(np.asarray(a, dtype=float),
+                                           np.asarray(omega, dtype=float),
+                                           np.asarray(mu, dtype=float))
+        if not self.is_odd:
+            return np.zeros(a.shape), np.zeros(a.shape)
+        if self.s == 0:
+            nc = np.zeros(a.shape)
+            ns = np.zeros(a.shape)
+            # chidot^q = a^q sum_j C(q, j) (mu cos)^(q-j) (-omega sin)^j
+            for j in range(self.q + 1):
+                w = math.comb(self.q, j) * mu ** (self.q - j) * (-omega) ** j
+                m = self.p + self.q - j
+                nc = nc + w * _trig_integral(m + 1, j, self.r, 0)
+                ns = ns + w * _trig_integral(m, j + 1, self.r, 0)
+            amp = a ** (self.degree - 1) / math.pi  # N / a
+            nc, ns = nc * amp, ns * amp
+        else:
+            nc, ns = _harmonic_quadrature(self, a, omega, mu)
+            nc, ns = nc / a, ns / a
+        # N_c cos + N_s sin = (N_c + N_s mu / omega) q / a - N_s q' / (a omega)
+        return nc + ns * mu / omega, -ns / omega
+
+
+def _trig_integral(m: int, n: int, r: int, s: int) -> float:
+    """∫_0^{2pi} cos^m sin^n |cos|^r |sin|^s dtheta (zero unless m and n are even)."""
+    if m % 2 or n % 2:
+        return 0.0
+    x, y = (m + r + 1) / 2.0, (n + s + 1) / 2.0
+    return 2.0 * math.exp(math.lgamma(x) + math.lgamma(y) - math.lgamma(x + y))
+
+
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(20)
+
+
+def _harmonic_quadrature(term: Term, a: np.ndarray, omega: np.ndarray,
+                         mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N_c, N_s) by Gauss–Legendre on the pieces between the term's kinks, per sample."""
+    shape = a.shape
+    a, omega, mu = a.reshape(-1), omega.reshape(-1), mu.reshape(-1)
+    k = np.mod(np.arctan2(mu, omega), math.pi)  # q' = 0 at th = k, k + pi
+    brk = np.column_stack([np.zeros_like(k), np.full_like(k, math.pi / 2), k,
+                           np.full_like(k, math.pi), np.full_like(k, 1.5 * math.pi),
+                           k + math.pi, np.full_like(k, 2 * math.pi)])
+    brk.sort(axis=1)
+    nc = np.zeros(a.size)
+    ns = np.zeros(a.size)
+    for i in range(brk.shape[1] - 1):
+        lo, hi = brk[:, i : i + 1], brk[:, i + 1 : i + 2]
+        th = 0.5 * (hi - lo) * _GL_X + 0.5 * (hi + lo)
+        c, sn = np.cos(th), np.sin(th)
+        g = term.evaluate(a[:, None] * c, a[:, None] * (mu[:, None] * c - omega[:, None] * sn))
+        half = 0.5 * (hi[:, 0] - lo[:, 0])
+        nc += half * ((g * c) @ _GL_W)
+        ns += half * ((g * sn) @ _GL_W)
+    return (nc / math.pi).reshape(shape), (ns / math.pi).reshape(shape)
+
+
+def first_harmonic_numeric(term: Term, a: float, omega: float, mu: float = 0.0,
+                           nodes: int = 400) -> tuple[float, float]:
+    """(cc, cs) of a term by brute-force midpoint quadrature (a check of :meth:`Term.harmonic`).
+
+    Independent of the closed forms: samples the term on the trial solution
+    at ``nodes`` points a quarter period and projects on cos and sin.
+    """
+    n = 4 * nodes
+    th = (np.arange(n) + 0.5) * (2 * math.pi / n)
+    c, s = np.cos(th), np.sin(th)
+    g = term.evaluate(a * c, a * (mu * c - omega * s))
+    nc = 2 * np.mean(g * c)
+    ns = 2 * np.mean(g * s)
+    return (nc + ns * mu / omega) / a, -ns / (a * omega)
+
+
+# -- parsing -------------------------------------------------------------------
+def parse_term(name: str | Term) -> Term:
+    """A term from its name; factors may come in any order (``|chi|*chidot``)."""
+    if isinstance(name, Term):
+        return name
+    text = re.sub(r"\s+", "", str(name))
+    if not text:
+        raise TermError(f"empty term name; known terms: {KNOWN_EXAMPLES}")
+    powers = {"chi": 0, "chidot": 0, "|chi|": 0, "|chidot|": 0, "u": 0}
+    for factor in text.split("*"):
+        match = _FACTOR.match(factor)
+        if not match:
+            raise TermError(f"unknown term '{name}'; known terms: {KNOWN_EXAMPLES}")
+        base, power = match.group(1), int(match.group(2) or 1)
+        if base == "1":
+            continue
+        if power < 1:
+            raise TermError(f"term '{name}' has a zero power; known terms: {KNOWN_EXAMPLES}")
+        powers[base] += power
+    if powers["u"] > 1:
+        raise TermError(f"term '{name}': only u to the first power is supported")
+    return Term(powers["chi"], powers["chidot"], powers["|chi|"], powers["|chidot|"], powers["u"])
+
+
+def poly_terms(degree: int, with_abs: bool = False) -> tuple[Term, ...]:
+    """Every polynomial term of degree 1..N in Eq. (32)'s order.
+
+    ``with_abs`` adds ``chidot*|chi|`` right after the linear terms, where
+    Eq. (32) has it (D3).
+    """
+    if degree < 1:
+        raise TermError(f"poly:{degree}: the degree must be at least 1")
+    out: list[Term] = []
+    for d in range(1, degree + 1):
+        out.extend(Term(d - j, j) for j in range(d + 1))
+        if d == 1 and with_abs:
+            out.append(Term(0, 1, 1, 0))
+    return tuple(out)
+
+
+_POLY = re.compile(r"^poly:(\d+)(\+abs)?$")
+
+
+def parse_terms(spec: str | Term | Iterable[str | Term]) -> tuple[Term, ...]:
+    """A term list from a comma-separated string, ``poly:N``/``poly:N+abs``, or a sequence.
+
+    Items may mix names and pools (``poly:2,chidot*|chi|``). Duplicates are an
+    error, so are empty lists.
+    """
+    if isinstance(spec, Term):
+        items: Sequence[str | Term] = [spec]
+    elif isinstance(spec, str):
+        items = [s for s in re.sub(r"\s+", "", spec).split(",") if s]
+    else:
+        items = list(spec)
+    terms: list[Term] = []
+    for item in items:
+        if isinstance(item, str):
+            match = _POLY.match(re.sub(r"\s+", "", item))
+            if match:
+                terms.extend(poly_terms(int(match.group(1)), bool(match.group(2))))
+                continue
+            if item.strip().lower() == "auto":
+                raise TermError("terms 'auto' means model-structure selection, which "
+                                "identify() does not run here; give explicit terms")
+        terms.append(parse_term(item))
+    if not terms:
+        raise TermError(f"no terms given; known terms: {KNOWN_EXAMPLES}")
+    seen: set[Term] = set()
+    for term in terms:
+        if term in seen:
+            raise TermError(f"term '{term.name}' is listed twice")
+        seen.add(term)
+    return tuple(terms)
+
+
+def term_names(terms: Iterable[Term]) -> list[str]:
+    return [t.name for t in terms]
+
+
+def design_matrix(terms: Sequence[Term], chi: np.ndarray, chidot: np.ndarray,
+                  u: np.ndarray | None = None) -> np.ndarray:
+    """Columns = terms evaluated on the samples (the literal regressors)."""
+    return np.column_stack([t.evaluate(chi, chidot, u) for t in terms])
+
+
+def harmonic_matrix(terms: Sequence[Term], q: np.ndarray, qdot: np.ndarray,
+                    a: np.ndarray, omega: np.ndarray, mu: np.ndarray | float = 0.0) -> np.ndarray:
+    """Columns = first-harmonic projections cc q + cs q' of each term (findings §2)."""
+    cols = []
+    for term in terms:
+        cc, cs = term.harmonic(a, omega, mu)
+        cols.append(cc * q + cs * qdot)
+    return np.column_stack(cols)
