@@ -14,9 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import RecordError
+from .errors import InputError, RecordError
 
-__all__ = ["noise_std", "dominant_omega", "find_extrema", "Extrema", "Envelope", "envelope"]
+__all__ = ["noise_std", "dominant_omega", "find_extrema", "Extrema", "Envelope", "envelope",
+           "estimate_trim", "significant_trim", "resolve_trim"]
 
 # 8th differences: the noise gain is sqrt(C(16, 8)); a smooth oscillation
 # sampled 40+ times a period contributes (omega dt)^8 * A, far below any noise.
@@ -255,3 +256,52 @@ class _SplineView:
 
     def __call__(self, t: np.ndarray, nu: int = 0) -> np.ndarray:
         return self._spl(t) if nu == 0 else self._der(t)
+
+
+def estimate_trim(ext: Extrema) -> tuple[float, float]:
+    """(trim, standard error): mid-line between the spline of maxima and of minima.
+
+    The plain mean of a record over a partial cycle, or of a growing one, is
+    not its centre; the average of the upper and lower envelopes is.
+    """
+    from scipy.interpolate import CubicSpline
+
+    hi = ext.sign > 0
+    if hi.sum() < 3 or (~hi).sum() < 3:
+        return 0.0, math.inf
+    upper = CubicSpline(ext.t[hi], ext.x[hi])
+    lower = CubicSpline(ext.t[~hi], ext.x[~hi])
+    t0 = max(ext.t[hi][0], ext.t[~hi][0])
+    t1 = min(ext.t[hi][-1], ext.t[~hi][-1])
+    tk = ext.t[(ext.t >= t0) & (ext.t <= t1)]
+    if tk.size < 2:
+        return 0.0, math.inf
+    mid = 0.5 * (upper(tk) + lower(tk))
+    se = float(np.std(mid) / math.sqrt(mid.size)) if mid.size > 1 else math.inf
+    return float(np.mean(mid)), max(se, ext.value_std / math.sqrt(mid.size))
+
+
+def significant_trim(trim: float, se: float, chi: np.ndarray) -> float:
+    """The trim if it stands out of its own uncertainty, else 0 (symmetric records)."""
+    if abs(trim) <= max(3 * se, 1e-5 * float(np.ptp(chi))):
+        return 0.0
+    return trim
+
+
+def resolve_trim(t: np.ndarray, chi: np.ndarray, mode: str | float = "auto") -> tuple[float, float]:
+    """(trim, standard error) by ``mode``: 'auto' (envelope mid-line, kept only where
+    significant), 'mean' (the paper's step 7), 'none' (0), or a number (rad)."""
+    if isinstance(mode, (int, float)) and not isinstance(mode, bool):
+        return float(mode), 0.0
+    if mode == "none":
+        return 0.0, 0.0
+    if mode == "mean":
+        return float(np.mean(chi)), 0.0
+    if mode != "auto":
+        raise InputError(f"trim={mode!r}; use 'auto', 'mean', 'none' or a number (rad)")
+    try:
+        ext = find_extrema(t, chi, center=float(np.median(chi)))
+    except RecordError:
+        return 0.0, math.inf
+    trim, se = estimate_trim(ext)
+    return significant_trim(trim, se, chi), se

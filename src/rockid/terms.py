@@ -118,6 +118,29 @@ class Term:
             out = out * np.asarray(u, dtype=float) ** self.m
         return out
 
+    def partials(self, chi: np.ndarray, chidot: np.ndarray,
+                 u: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(d/dchi, d/dchidot) of the term (sign(0) = 0 at the |.| kinks)."""
+        chi = np.asarray(chi, dtype=float)
+        chidot = np.asarray(chidot, dtype=float)
+        uu = 1.0 if not self.m else np.asarray(u, dtype=float) ** self.m
+        ax, av = np.abs(chi), np.abs(chidot)
+
+        def mono(p: int, q: int, r: int, s: int) -> np.ndarray:
+            return chi**p * chidot**q * ax**r * av**s * uu
+
+        dx = np.zeros(np.broadcast(chi, chidot).shape)
+        dv = np.zeros_like(dx)
+        if self.p:
+            dx = dx + self.p * mono(self.p - 1, self.q, self.r, self.s)
+        if self.r:
+            dx = dx + self.r * np.sign(chi) * mono(self.p, self.q, self.r - 1, self.s)
+        if self.q:
+            dv = dv + self.q * mono(self.p, self.q - 1, self.r, self.s)
+        if self.s:
+            dv = dv + self.s * np.sign(chidot) * mono(self.p, self.q, self.r, self.s - 1)
+        return dx, dv
+
     # -- first harmonic ------------------------------------------------------
     def harmonic(self, a: np.ndarray, omega: np.ndarray,
                  mu: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:

@@ -14,6 +14,9 @@ from .base import Estimator, Identification
 
 REGISTRY: dict[str, str] = {
     "bt": "rockid.estimators.bt:BTEstimator",
+    "ee": "rockid.estimators.equation_error:EquationError",
+    "oe": "rockid.estimators.output_error:OutputError",
+    "sindy": "rockid.estimators.sindy:SINDyEstimator",
 }
 
 __all__ = ["REGISTRY", "Estimator", "Identification", "get_estimator", "available"]

@@ -34,11 +34,12 @@ import numpy as np
 
 from ..errors import ConvergenceError, IdentifiabilityError, InputError
 from ..records import RollRecord
-from ..signal import Envelope, Extrema, dominant_omega, envelope, find_extrema, noise_std
+from ..signal import (Envelope, Extrema, dominant_omega, envelope, estimate_trim, find_extrema,
+                      noise_std, significant_trim)
 from ..terms import Term, design_matrix, harmonic_matrix
 from .base import Estimator, Identification
 
-__all__ = ["BTEstimator", "bt_equations", "estimate_trim"]
+__all__ = ["BTEstimator", "bt_equations"]
 
 
 def bt_equations(mu: np.ndarray, omega: np.ndarray, a: np.ndarray, A: np.ndarray,
@@ -53,29 +54,6 @@ def bt_equations(mu: np.ndarray, omega: np.ndarray, a: np.ndarray, A: np.ndarray
     r28 = d11 * h1 + d12 * h2 - (-mu * omega * e - omega * g)
     r29 = -d12 * h1 + d11 * h2 - (-(1 + omega**2) * e + mu * g)
     return r28, r29
-
-
-def estimate_trim(ext: Extrema) -> tuple[float, float]:
-    """(trim, standard error): mid-line between the spline of maxima and of minima.
-
-    The plain mean of a record over a partial cycle, or of a growing one, is
-    not its centre; the average of the upper and lower envelopes is.
-    """
-    from scipy.interpolate import CubicSpline
-
-    hi = ext.sign > 0
-    if hi.sum() < 3 or (~hi).sum() < 3:
-        return 0.0, math.inf
-    upper = CubicSpline(ext.t[hi], ext.x[hi])
-    lower = CubicSpline(ext.t[~hi], ext.x[~hi])
-    t0 = max(ext.t[hi][0], ext.t[~hi][0])
-    t1 = min(ext.t[hi][-1], ext.t[~hi][-1])
-    tk = ext.t[(ext.t >= t0) & (ext.t <= t1)]
-    if tk.size < 2:
-        return 0.0, math.inf
-    mid = 0.5 * (upper(tk) + lower(tk))
-    se = float(np.std(mid) / math.sqrt(mid.size)) if mid.size > 1 else math.inf
-    return float(np.mean(mid)), max(se, ext.value_std / math.sqrt(mid.size))
 
 
 class BTEstimator(Estimator):
@@ -225,11 +203,7 @@ class BTEstimator(Estimator):
         if self.trim != "auto":
             raise InputError(f"bt: trim={self.trim!r}; use 'auto', 'mean' or a number (rad)")
         trim, se = estimate_trim(ext)
-        scale = float(np.ptp(chi))
-        # symmetric records: the estimate is rounding-level; leave them alone
-        if abs(trim) <= max(3 * se, 1e-5 * scale):
-            return 0.0, se
-        return trim, se
+        return significant_trim(trim, se, chi), se
 
     def _fit(self, record: RollRecord, terms: tuple[Term, ...]) -> Identification:
         self._check_settings(terms)

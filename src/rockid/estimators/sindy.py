@@ -1,0 +1,214 @@
+"""SINDy through pysindy, behind rockid's interface.
+
+The second-order system is written as the state [chi, chidot] (chidot from the
+chosen pysindy differentiation of chi); pysindy fits both state equations on
+a CustomLibrary built from rockid's term names, and the chidot equation is
+Eq. (32)'s D's. The chi equation should read chi' = chidot: its deviation is
+reported in the diagnostics.
+
+pysindy gives no standard errors, so ``bse`` is None unless ``n_bootstrap`` is
+set: then a moving-block bootstrap (blocks of one oscillation period, seeded)
+refits the optimizer on resampled rows of the library, and ``bse`` is that
+spread — labelled as such.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..records import RollRecord
+from ..signal import dominant_omega, resolve_trim
+from ..terms import Term
+from .base import Estimator, Identification
+
+__all__ = ["SINDyEstimator"]
+
+_OPTIMIZERS = ("stlsq", "sr3", "ssr", "frols")
+_DIFFS = ("finite_difference", "smoothed", "spectral", "weak")
+
+
+class SINDyEstimator(Estimator):
+    """pysindy SINDy with rockid's term library.
+
+    Parameters
+    ----------
+    terms : model terms (``u`` allowed: passed to pysindy as the control input).
+    optimizer : ``stlsq`` (default), ``sr3``, ``ssr``, ``frols``.
+    threshold : sparsity threshold (STLSQ ``threshold``, SR3 ``reg_weight_lam``);
+        0 keeps every given term (plain least squares).
+    alpha : STLSQ ridge weight.
+    differentiation : ``finite_difference`` (order ``fd_order``), ``smoothed``
+        (Savitzky–Golay smoothing, ``window``), ``spectral`` or ``weak`` (the
+        weak form: WeakPDELibrary over the time grid).
+    n_bootstrap, seed : block-bootstrap spread as ``bse`` (0: none).
+    trim : as in the other estimators.
+    """
+
+    name = "sindy"
+
+    def __init__(self, terms: str | tuple[Term, ...] = "chi,chidot,chidot*|chi|",
+                 optimizer: str = "stlsq", threshold: float = 0.0, alpha: float = 0.0,
+                 differentiation: str = "finite_difference", fd_order: int = 2,
+                 window: int | None = None, n_bootstrap: int = 0, seed: int = 0,
+                 trim: str | float = "auto") -> None:
+        self.terms = terms
+        self.optimizer = optimizer
+        self.threshold = threshold
+        self.alpha = alpha
+        self.differentiation = differentiation
+        self.fd_order = fd_order
+        self.window = window
+        self.n_bootstrap = n_bootstrap
+        self.seed = seed
+        self.trim = trim
+
+    def _preload(self) -> None:
+        import pysindy  # noqa: F401
+
+    def _make_optimizer(self):
+        import pysindy as ps
+
+        if self.optimizer == "stlsq":
+            return ps.STLSQ(threshold=self.threshold, alpha=self.alpha)
+        if self.optimizer == "sr3":
+            return ps.SR3(reg_weight_lam=self.threshold, regularizer="L0")
+        if self.optimizer == "ssr":
+            return ps.SSR(alpha=self.alpha)
+        return ps.FROLS(alpha=self.alpha)
+
+    def _make_diff(self, omega0: float, dt: float):
+        import pysindy as ps
+
+        from ..derivatives import savgol_window
+
+        if self.differentiation in ("finite_difference", "weak"):
+            return ps.FiniteDifference(order=self.fd_order)
+        if self.differentiation == "smoothed":
+            w = self.window or savgol_window(omega0, dt, order=3)
+            return ps.SmoothedFiniteDifference(smoother_kws={"window_length": w, "polyorder": 3})
+        return ps.SpectralDerivative()
+
+    def _fit(self, record: RollRecord, terms: tuple[Term, ...]) -> Identification:
+        import pysindy as ps
+
+        if self.optimizer not in _OPTIMIZERS:
+            raise InputError(f"sindy: optimizer must be one of {', '.join(_OPTIMIZERS)}")
+        if self.differentiation not in _DIFFS:
+            raise InputError(f"sindy: differentiation must be one of {', '.join(_DIFFS)}")
+        if not record.is_uniform:
+            raise InputError("sindy: pysindy's differentiation needs uniform sampling; "
+                             "resample the record first")
+        has_u = any(t.is_input for t in terms)
+        if has_u and record.u is None:
+            raise InputError("terms include u but the record has no input column")
+        has_const = any(t.is_constant for t in terms)
+        trim, _ = (0.0, 0.0) if has_const else resolve_trim(record.t, record.chi, self.trim)
+        t = record.t
+        x = record.chi - trim
+        omega0, _ = dominant_omega(t, x)
+        diff = self._make_diff(omega0, record.dt)
+        xd = np.asarray(diff._differentiate(x[:, None], t))[:, 0]
+        # the finite-difference ends are one-sided: drop a few samples
+        edge = max(2, (diff.smoother_kws["window_length"] // 2) if
+                   self.differentiation == "smoothed" else 2)
+        sl = slice(edge, -edge)
+        X = np.column_stack((x, xd))[sl]
+        u = record.u[sl][:, None] if has_u else None
+        funcs, names = _library_functions(terms, has_u)
+        lib = ps.CustomLibrary(library_functions=funcs, function_names=names,
+                               interaction_only=True)
+        if self.differentiation == "weak":
+            lib = ps.WeakPDELibrary(function_library=lib, spatiotemporal_grid=t[sl],
+                                    K=max(100, int(record.duration * omega0 / math.pi) * 4),
+                                    p=4)
+        model = ps.SINDy(optimizer=self._make_optimizer(), feature_library=lib,
+                         differentiation_method=diff)
+        model.fit(X, t=t[sl], u=u)
+        coef = np.asarray(model.coefficients())
+        if coef.shape[1] != len(terms):
+            raise InputError(f"sindy: pysindy built {coef.shape[1]} features for "
+                             f"{len(terms)} terms; the library did not map one-to-one")
+        D = coef[1].copy()
+        kin = coef[0]  # chi' row: ideally 1 on chidot, 0 elsewhere
+        ideal = np.array([1.0 if (tm.q == 1 and tm.degree == 1 and not tm.m) else 0.0
+                          for tm in terms])
+        diag: dict[str, Any] = {
+            "optimizer": self.optimizer, "threshold": self.threshold,
+            "differentiation": self.differentiation, "n_samples": int(X.shape[0]),
+            "kinematic_row_error": float(np.max(np.abs(kin - ideal))),
+            "equations": model.equations(precision=6),
+        }
+        warnings: list[str] = []
+        trusted = True
+        if self.differentiation == "spectral":
+            gap = abs(x[-1] - x[0]) + abs(xd[-1] - xd[0]) / max(omega0, 1e-9)
+            if gap > 1e-3 * float(np.ptp(x)):
+                trusted = False
+                warnings.append("sindy: the spectral derivative assumes a periodic record; this "
+                                "one does not end where it starts, so its derivatives ripple")
+        se = None
+        bse_kind = None
+        if self.n_bootstrap:
+            se, spread = self._bootstrap(model, X, t[sl], u, omega0, record.dt)
+            diag["bootstrap"] = spread
+            bse_kind = (f"moving-block bootstrap spread ({self.n_bootstrap} resamples, "
+                        f"seed {self.seed}), not a model-based standard error")
+        return Identification(self.name, terms, D, std_errors=se, trim=trim, diagnostics=diag,
+                              bse_kind=bse_kind, warnings=warnings, trusted=trusted)
+
+    def _bootstrap(self, model, X: np.ndarray, t: np.ndarray, u: np.ndarray | None,
+                   omega0: float, dt: float) -> tuple[np.ndarray, dict[str, Any]]:
+        from sklearn.base import clone
+
+        theta = np.asarray(model.feature_library.transform(
+            np.column_stack((X, u)) if u is not None else X))
+        xdot = np.asarray(model.differentiation_method._differentiate(X, t))
+        if self.differentiation == "weak":
+            raise InputError("sindy: the bootstrap works on the pointwise library; "
+                             "use it without the weak form")
+        n = theta.shape[0]
+        block = max(1, int(round(2 * math.pi / omega0 / dt)))
+        rng = np.random.default_rng(self.seed)
+        starts_max = max(1, n - block)
+        draws = []
+        for _ in range(self.n_bootstrap):
+            starts = rng.integers(0, starts_max, size=int(math.ceil(n / block)))
+            idx = (starts[:, None] + np.arange(block)[None, :]).reshape(-1)[:n]
+            opt = clone(model.optimizer)
+            opt.fit(theta[idx], xdot[idx, 1])
+            draws.append(np.asarray(opt.coef_).reshape(-1))
+        draws = np.array(draws)
+        return draws.std(axis=0, ddof=1), {"n": self.n_bootstrap, "block": block,
+                                            "mean": draws.mean(axis=0).tolist()}
+
+
+def _library_functions(terms: tuple[Term, ...], has_u: bool):
+    """One function per term taking every feature at once (chi, chidot[, u]).
+
+    pysindy reads a library function's arity from ``__code__.co_argcount``, so
+    these are plain closures with exactly as many arguments as features.
+    """
+    def make(term: Term):
+        if has_u:
+            def f3(a, b, c):
+                return term.evaluate(a, b, c)
+
+            def n3(a, b, c):
+                return term.name
+
+            return f3, n3
+
+        def f2(a, b):
+            return term.evaluate(a, b)
+
+        def n2(a, b):
+            return term.name
+
+        return f2, n2
+
+    pairs = [make(term) for term in terms]
+    return [p[0] for p in pairs], [p[1] for p in pairs]
