@@ -2,11 +2,11 @@ import warnings
 
 import numpy as np
 import pytest
+from tests.conftest import TRUTH
 
 import rockid
 from rockid import RollModel
 from rockid.uncertainty import coloured_covariance, crlb, white_covariance
-from tests.conftest import TRUTH
 
 warnings.filterwarnings("ignore", category=DeprecationWarning)
 

@@ -47,3 +47,17 @@ def test_failed_method_exit_1(csv_path):
     out = run("identify", str(csv_path), "--set", "solver=dae")
     assert out.returncode == 1 and "unstable" in out.stderr
     assert out.stderr.count("\n") == 1
+
+
+@pytest.mark.parametrize("method", ["ee", "oe", "ftr", "sindy"])
+def test_identify_json_every_method(csv_path, method):
+    out = run("identify", str(csv_path), "--method", method, "--json")
+    assert out.returncode == 0, out.stderr
+    d = json.loads(out.stdout)
+    assert d["method"] == method
+    for name, truth in zip(d["terms"], TRUTH):
+        assert abs(d["coefficients"][name] / truth - 1) < 0.02
+    if method == "sindy":
+        assert d["std_errors"] is None
+    else:
+        assert set(d["std_errors"]) == set(d["terms"])

@@ -140,9 +140,7 @@ def differentiate(t: np.ndarray, x: np.ndarray, method: str = "auto", *, window:
         info["window"] = window
         info["order"] = order
     else:  # spline
-        from scipy.interpolate import make_smoothing_spline
-
-        from scipy.interpolate import make_interp_spline
+        from scipy.interpolate import make_interp_spline, make_smoothing_spline
 
         sigma = noise_std(x)
         # GCV over-smooths a noise-free record to nothing: interpolate it instead

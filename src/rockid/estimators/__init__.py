@@ -15,6 +15,7 @@ from .base import Estimator, Identification
 REGISTRY: dict[str, str] = {
     "bt": "rockid.estimators.bt:BTEstimator",
     "ee": "rockid.estimators.equation_error:EquationError",
+    "ftr": "rockid.estimators.fourier:FourierRegression",
     "oe": "rockid.estimators.output_error:OutputError",
     "sindy": "rockid.estimators.sindy:SINDyEstimator",
 }

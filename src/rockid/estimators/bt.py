@@ -34,8 +34,16 @@ import numpy as np
 
 from ..errors import ConvergenceError, IdentifiabilityError, InputError
 from ..records import RollRecord
-from ..signal import (Envelope, Extrema, dominant_omega, envelope, estimate_trim, find_extrema,
-                      noise_std, significant_trim)
+from ..signal import (
+    Envelope,
+    Extrema,
+    dominant_omega,
+    envelope,
+    estimate_trim,
+    find_extrema,
+    noise_std,
+    significant_trim,
+)
 from ..terms import Term, design_matrix, harmonic_matrix
 from .base import Estimator, Identification
 

@@ -36,11 +36,15 @@ class OutputError(Estimator):
     Parameters
     ----------
     terms : model terms (``u`` allowed for forced records; ``1`` allowed).
-    start : estimator that gives the starting coefficients (``ee`` default).
+    start : estimator that gives the starting coefficients; ``auto`` is ``ftr``
+        (weighted Fourier-transform regression, the closest to the optimum)
+        unless the terms include the constant ``1``, then ``ee``.
     start_window : first fit window, s; ``growth`` the factor per stage.
     sign_bounds : keep each damping-like coefficient (odd in chidot) on the
         sign of its starting value.
-    covariance : ``white`` (Cramér–Rao) or ``coloured``.
+    covariance : ``white`` (Cramér–Rao), ``coloured`` (Morelli & Klein
+        correction), or ``auto``: coloured when the residuals' lag-1
+        autocorrelation is beyond 3 / sqrt(N), white otherwise.
     nsub : RK4 substeps per sample interval.
     trim : ``auto``, ``mean``, ``none`` or a number (rad); the model is fitted
         to chi - trim. Ignored (0) when the constant term ``1`` is a term.
@@ -49,8 +53,8 @@ class OutputError(Estimator):
     name = "oe"
 
     def __init__(self, terms: str | tuple[Term, ...] = "chi,chidot,chidot*|chi|",
-                 start: str = "ee", start_window: float = 2.0, growth: float = 1.35,
-                 sign_bounds: bool = False, covariance: str = "white", nsub: int = 1,
+                 start: str = "auto", start_window: float = 2.0, growth: float = 1.35,
+                 sign_bounds: bool = False, covariance: str = "auto", nsub: int = 1,
                  max_nfev: int = 100, trim: str | float = "auto") -> None:
         self.terms = terms
         self.start = start
@@ -78,8 +82,8 @@ class OutputError(Estimator):
         if not record.is_uniform:
             raise RecordError("oe integrates on the sample grid and needs uniform sampling; "
                               "resample the record first")
-        if self.covariance not in ("white", "coloured"):
-            raise InputError("oe: covariance must be 'white' or 'coloured'")
+        if self.covariance not in ("white", "coloured", "auto"):
+            raise InputError("oe: covariance must be 'white', 'coloured' or 'auto'")
         if self.growth <= 1.0:
             raise InputError("oe: growth must be larger than 1")
         if any(t.is_input for t in terms) and record.u is None:
@@ -93,7 +97,10 @@ class OutputError(Estimator):
         E = _kernels.exponents(terms)
         nt = len(terms)
 
-        starter = get_estimator(self.start, terms=terms)
+        start = self.start
+        if start == "auto":
+            start = "ee" if has_const else "ftr"
+        starter = get_estimator(start, terms=terms)
         if hasattr(starter, "trim") and not has_const:
             starter.set_params(trim=trim)
         first = starter.fit(record).result_
@@ -162,7 +169,11 @@ class OutputError(Estimator):
         except np.linalg.LinAlgError:
             raise ConvergenceError("oe: the sensitivity matrix is singular; the terms are not "
                                    "identifiable from this record") from None
-        cov = coloured_covariance(S, resid) if self.covariance == "coloured" else cov_white
+        r1 = float(resid[:-1] @ resid[1:] / max(resid @ resid, 1e-300))
+        covariance = self.covariance
+        if covariance == "auto":
+            covariance = "coloured" if abs(r1) > 3 / math.sqrt(n) else "white"
+        cov = coloured_covariance(S, resid) if covariance == "coloured" else cov_white
         se = np.sqrt(np.clip(np.diag(cov), 0, None))
         warnings: list[str] = []
         trusted = True
@@ -182,16 +193,17 @@ class OutputError(Estimator):
                 "rms": float(np.sqrt(np.mean(resid**2))), "sigma_est": math.sqrt(s2),
                 "x0": float(theta[nt]), "v0": float(theta[nt + 1]),
                 "x0_se": float(se[nt]), "v0_se": float(se[nt + 1]),
-                "start": {"method": self.start,
+                "residual_lag1_autocorrelation": r1,
+                "start": {"method": start,
                           "coefficients": dict(zip(first.names, map(float, first.coefficients)))},
                 "std_errors_white": {t.name: float(s) for t, s in
                                      zip(terms, np.sqrt(np.diag(cov_white)[:nt]))},
-                "covariance": self.covariance}
+                "covariance": covariance}
         return Identification(self.name, terms, theta[:nt], std_errors=se[:nt],
                               cov=cov[:nt, :nt], trim=trim, diagnostics=diag, warnings=warnings,
                               trusted=trusted,
                               bse_kind="Cramér–Rao from the output sensitivities"
-                              + (", coloured-residual corrected" if self.covariance == "coloured"
+                              + (", coloured-residual corrected" if covariance == "coloured"
                                  else ""))
 
 
