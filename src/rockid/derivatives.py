@@ -133,10 +133,11 @@ def differentiate(t: np.ndarray, x: np.ndarray, method: str = "auto", *, window:
         if window > n:
             raise RecordError(f"the record ({n} samples) is shorter than the savgol window "
                               f"({window})")
-        xd = savgol_filter(x, window, order, deriv=1, delta=dt, mode="interp")
-        xdd = savgol_filter(x, window, order, deriv=2, delta=dt, mode="interp")
+        # the ends are dropped, so the cheap mirror extension serves there
+        xd = savgol_filter(x, window, order, deriv=1, delta=dt, mode="mirror")
+        xdd = savgol_filter(x, window, order, deriv=2, delta=dt, mode="mirror")
         half = window // 2
-        keep[:half] = keep[-half:] = False  # the end fits are one-sided and noisier
+        keep[:half] = keep[-half:] = False
         info["window"] = window
         info["order"] = order
     else:  # spline

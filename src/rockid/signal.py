@@ -36,7 +36,7 @@ def noise_std(x: np.ndarray) -> float:
 def dominant_omega(t: np.ndarray, x: np.ndarray) -> tuple[float, float]:
     """(omega, share): the spectral peak, rad/s, and the share of power near it.
 
-    Hann window, 8-fold zero padding and a parabola through the log-magnitude
+    Hann window, 4-fold zero padding and a parabola through the log-magnitude
     at the peak bin. Non-uniform samples are linearly resampled first. A share
     near 0 means no dominant oscillation.
     """
@@ -46,7 +46,7 @@ def dominant_omega(t: np.ndarray, x: np.ndarray) -> tuple[float, float]:
     dt = (t[-1] - t[0]) / (n - 1)
     xs = np.interp(t[0] + dt * np.arange(n), t, x)
     xs = (xs - xs.mean()) * np.hanning(n)
-    nfft = 1 << int(math.ceil(math.log2(8 * n)))
+    nfft = 1 << int(math.ceil(math.log2(4 * n)))
     mag = np.abs(np.fft.rfft(xs, nfft))
     freqs = 2 * math.pi * np.fft.rfftfreq(nfft, dt)
     k = int(np.argmax(mag[1:])) + 1
@@ -210,7 +210,7 @@ def envelope(ext: Extrema, center: float = 0.0, correct_phase: bool = True) -> E
     of q = A cos(theta): an extremum of a growing or decaying oscillation
     sits where tan(theta) = mu / omega, at |q| = A / sqrt(1 + (mu/omega)^2).
     """
-    from scipy.interpolate import CubicSpline, make_smoothing_spline
+    from scipy.interpolate import CubicSpline, UnivariateSpline
 
     one_kind = ext.n > 0 and bool(np.all(ext.sign == ext.sign[0]))
     if ext.n < (4 if one_kind else 6):
@@ -228,11 +228,17 @@ def envelope(ext: Extrema, center: float = 0.0, correct_phase: bool = True) -> E
     phase = spacing * np.arange(ext.n) + (0.0 if ext.sign[0] > 0 else np.pi)
     smoothed = ext.value_std > 0
     if smoothed:
-        w = np.full(ext.n, 1.0 / ext.value_std**2)
-        fit_a = make_smoothing_spline(tk, mag, w=w)
-        theta = make_smoothing_spline(tk, phase)
-        a_spl = _SplineView(fit_a)
-        th_spl = _SplineView(theta)
+        # smoothing splines with the expected residual sum s = n (weights 1/sd):
+        # the value noise is known from the refinement; the timing noise is read off
+        # the second differences of the extremum times (a steady frequency has none)
+        w = np.full(ext.n, 1.0 / ext.value_std)
+        a_spl = _SplineView(UnivariateSpline(tk, mag, w=w, k=3, s=ext.n))
+        d2 = np.diff(tk, 2)
+        sd_t = float(np.median(np.abs(d2 - np.median(d2)))) / 0.6745 / math.sqrt(6)
+        omega_mean = (phase[-1] - phase[0]) / (tk[-1] - tk[0])
+        sd_phase = max(omega_mean * sd_t, 1e-9)
+        th_spl = _SplineView(UnivariateSpline(tk, phase, w=np.full(ext.n, 1 / sd_phase), k=3,
+                                              s=ext.n))
     else:
         a_spl = CubicSpline(tk, mag)
         th_spl = CubicSpline(tk, phase)
@@ -241,7 +247,7 @@ def envelope(ext: Extrema, center: float = 0.0, correct_phase: bool = True) -> E
         om = th_spl(tk, 1)
         mag = mag * np.sqrt(1.0 + (mu / om) ** 2)
         if smoothed:
-            a_spl = _SplineView(make_smoothing_spline(tk, mag, w=w))
+            a_spl = _SplineView(UnivariateSpline(tk, mag, w=w, k=3, s=ext.n))
         else:
             a_spl = CubicSpline(tk, mag)
     return Envelope(float(tk[0]), float(tk[-1]), a_spl, th_spl, ext, smoothed)
