@@ -80,10 +80,13 @@ def savgol_window(omega0: float, dt: float, order: int = 5, harmonics: tuple[int
 
 
 def differentiate(t: np.ndarray, x: np.ndarray, method: str = "auto", *, window: int | None = None,
-                  order: int = 5) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+                  order: int = 5, omega0: float | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
     """(keep, xdot, xddot, info): derivatives on the samples ``keep`` (a boolean mask).
 
-    ``info`` says what was done (method, window, noise estimate).
+    ``omega0`` (rad/s), the fundamental, sets the Savitzky–Golay window when
+    none is given (found from the spectrum when not passed). ``info`` says
+    what was done (method, window, noise estimate).
     """
     t = np.asarray(t, dtype=float)
     x = np.asarray(x, dtype=float)
@@ -99,7 +102,8 @@ def differentiate(t: np.ndarray, x: np.ndarray, method: str = "auto", *, window:
         else:
             method = "savgol"
             if window is None:
-                omega0, _ = dominant_omega(t, x)
+                if omega0 is None:
+                    omega0, _ = dominant_omega(t, x)
                 window = savgol_window(omega0, float(np.median(np.diff(t))), order)
         info["chosen"] = method
     keep = np.ones(n, dtype=bool)
@@ -126,7 +130,8 @@ def differentiate(t: np.ndarray, x: np.ndarray, method: str = "auto", *, window:
 
         dt = _require_uniform(t, method)
         if window is None:
-            omega0, _ = dominant_omega(t, x)
+            if omega0 is None:
+                omega0, _ = dominant_omega(t, x)
             window = savgol_window(omega0, dt, order)
         if window % 2 == 0 or window <= order:
             raise InputError(f"savgol window must be odd and larger than the order ({order})")

@@ -229,16 +229,16 @@ def envelope(ext: Extrema, center: float = 0.0, correct_phase: bool = True) -> E
     smoothed = ext.value_std > 0
     if smoothed:
         # smoothing splines with the expected residual sum s = n (weights 1/sd):
-        # the value noise is known from the refinement; the timing noise is read off
-        # the second differences of the extremum times (a steady frequency has none)
+        # the value noise is known from the refinement; the timing noise, which
+        # scales as 1/amplitude (a flatter peak), is read off the second
+        # differences of the extremum times (a steady frequency has none)
         w = np.full(ext.n, 1.0 / ext.value_std)
         a_spl = _SplineView(UnivariateSpline(tk, mag, w=w, k=3, s=ext.n))
-        d2 = np.diff(tk, 2)
-        sd_t = float(np.median(np.abs(d2 - np.median(d2)))) / 0.6745 / math.sqrt(6)
+        scaled = np.diff(tk, 2) * mag[1:-1]
+        sd_scaled = float(np.median(np.abs(scaled - np.median(scaled)))) / 0.6745 / math.sqrt(6)
         omega_mean = (phase[-1] - phase[0]) / (tk[-1] - tk[0])
-        sd_phase = max(omega_mean * sd_t, 1e-9)
-        th_spl = _SplineView(UnivariateSpline(tk, phase, w=np.full(ext.n, 1 / sd_phase), k=3,
-                                              s=ext.n))
+        sd_phase = np.maximum(omega_mean * sd_scaled / mag, 1e-9)
+        th_spl = _SplineView(UnivariateSpline(tk, phase, w=1 / sd_phase, k=3, s=ext.n))
     else:
         a_spl = CubicSpline(tk, mag)
         th_spl = CubicSpline(tk, phase)
@@ -294,7 +294,8 @@ def significant_trim(trim: float, se: float, chi: np.ndarray) -> float:
     return trim
 
 
-def resolve_trim(t: np.ndarray, chi: np.ndarray, mode: str | float = "auto") -> tuple[float, float]:
+def resolve_trim(t: np.ndarray, chi: np.ndarray, mode: str | float = "auto",
+                 omega0: float | None = None) -> tuple[float, float]:
     """(trim, standard error) by ``mode``: 'auto' (envelope mid-line, kept only where
     significant), 'mean' (the paper's step 7), 'none' (0), or a number (rad)."""
     if isinstance(mode, (int, float)) and not isinstance(mode, bool):
@@ -306,7 +307,7 @@ def resolve_trim(t: np.ndarray, chi: np.ndarray, mode: str | float = "auto") -> 
     if mode != "auto":
         raise InputError(f"trim={mode!r}; use 'auto', 'mean', 'none' or a number (rad)")
     try:
-        ext = find_extrema(t, chi, center=float(np.median(chi)))
+        ext = find_extrema(t, chi, center=float(np.median(chi)), omega0=omega0)
     except RecordError:
         return 0.0, math.inf
     trim, se = estimate_trim(ext)

@@ -132,9 +132,26 @@ def coloured_covariance(X: np.ndarray, resid: np.ndarray,
     r(k) = (1/N) sum_i v_i v_{i+k} for |k| <= max_lag (default: all lags, as
     in Morelli & Klein).
     """
+    from scipy.fft import next_fast_len, rfft
+
     n, p = X.shape
-    v = resid - 0.0
-    L = n - 1 if max_lag is None else int(min(max_lag, n - 1))
+    v = np.asarray(resid, dtype=float)
+    inv = np.linalg.inv(X.T @ X)
+    if max_lag is None:
+        # every lag: X' R_vv X = sum_f conj(FX_a) FX_b |Fv|^2 / (n nfft) with the
+        # transforms zero-padded past 2n, i.e. the periodogram of the residuals
+        nfft = next_fast_len(2 * n, real=True)
+        fv = rfft(v, nfft)
+        fx = rfft(X, nfft, axis=0)
+        pw = np.abs(fv) ** 2
+        wts = np.full(pw.size, 2.0)
+        wts[0] = 1.0
+        if nfft % 2 == 0:
+            wts[-1] = 1.0
+        middle = np.real((np.conj(fx) * (wts * pw)[:, None]).T @ fx) / (n * nfft)
+        middle = 0.5 * (middle + middle.T)
+        return inv @ middle @ inv
+    L = int(min(max_lag, n - 1))
     nfft = 1 << int(math.ceil(math.log2(2 * n)))
     fv = np.fft.rfft(v, nfft)
     r = np.fft.irfft(fv * np.conj(fv), nfft)[: L + 1] / n
@@ -145,5 +162,4 @@ def coloured_covariance(X: np.ndarray, resid: np.ndarray,
     conv = np.fft.irfft(fx * fk[:, None], nfft2, axis=0)[L : L + n]  # (R X)
     middle = X.T @ conv
     middle = 0.5 * (middle + middle.T)
-    inv = np.linalg.inv(X.T @ X)
     return inv @ middle @ inv

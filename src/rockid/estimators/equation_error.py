@@ -16,7 +16,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..records import RollRecord
-from ..signal import resolve_trim
+from ..signal import dominant_omega, resolve_trim
 from ..terms import Term, design_matrix
 from ..uncertainty import coloured_covariance
 from .base import Estimator, Identification
@@ -59,11 +59,13 @@ class EquationError(Estimator):
         from ..derivatives import differentiate
 
         has_const = any(t.is_constant for t in terms)
+        omega0, _ = dominant_omega(record.t, record.chi)
         trim, trim_se = (0.0, 0.0) if has_const else resolve_trim(record.t, record.chi,
-                                                                   self.trim)
+                                                                   self.trim, omega0)
         x = record.chi - trim
         keep, xd, xdd, dinfo = differentiate(record.t, x, self.differentiation,
-                                             window=self.window, order=self.order)
+                                             window=self.window, order=self.order,
+                                             omega0=omega0)
         u = None if record.u is None else record.u[keep]
         if any(t.is_input for t in terms) and record.u is None:
             raise InputError("terms include u but the record has no input column")

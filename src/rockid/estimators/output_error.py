@@ -4,9 +4,12 @@ The model is simulated on the sample grid with its parameter sensitivities by a
 compiled RK4 (:mod:`rockid._kernels`); scipy's ``least_squares`` (Levenberg–
 Marquardt, or trust-region reflective when bounds are set) fits theta =
 (coefficients, x0, v0). A whole-record fit from a rough start is trapped by
-phase drift (findings §5), so the fit window grows: the first ``start_window``
-seconds, then x ``growth`` per stage, each stage warm-started from the last,
-the first from a regression estimate (``start``).
+phase drift (findings §5). From a good start (``ftr``, near the Cramér–Rao
+bound) the whole record is fitted at once; where that leaves a residual well
+above the noise level (a trapped fit), or when asked (``start_window`` a
+number), the fit window grows instead: the first ``start_window`` seconds, then
+x ``growth`` per stage, each stage warm-started from the last. The fit with the
+lower whole-record cost is kept.
 
 Standard errors are Cramér–Rao, s^2 (S'S)^-1 from the sensitivities S at the
 solution; ``covariance="coloured"`` applies the coloured-residual correction
@@ -22,7 +25,7 @@ import numpy as np
 
 from ..errors import ConvergenceError, InputError, RecordError
 from ..records import RollRecord
-from ..signal import resolve_trim
+from ..signal import noise_std, resolve_trim
 from ..terms import Term
 from ..uncertainty import coloured_covariance
 from .base import Estimator, Identification
@@ -39,7 +42,9 @@ class OutputError(Estimator):
     start : estimator that gives the starting coefficients; ``auto`` is ``ftr``
         (weighted Fourier-transform regression, the closest to the optimum)
         unless the terms include the constant ``1``, then ``ee``.
-    start_window : first fit window, s; ``growth`` the factor per stage.
+    start_window : ``auto`` (whole record first, growing window as fallback)
+        or the first window of a growing-window fit, s; ``growth`` the
+        factor per stage.
     sign_bounds : keep each damping-like coefficient (odd in chidot) on the
         sign of its starting value.
     covariance : ``white`` (Cramér–Rao), ``coloured`` (Morelli & Klein
@@ -53,7 +58,8 @@ class OutputError(Estimator):
     name = "oe"
 
     def __init__(self, terms: str | tuple[Term, ...] = "chi,chidot,chidot*|chi|",
-                 start: str = "auto", start_window: float = 2.0, growth: float = 1.35,
+                 start: str = "auto", start_window: float | str = "auto",
+                 growth: float = 1.35,
                  sign_bounds: bool = False, covariance: str = "auto", nsub: int = 1,
                  max_nfev: int = 100, trim: str | float = "auto") -> None:
         self.terms = terms
@@ -136,25 +142,45 @@ class OutputError(Estimator):
             _, S = simulate(th, m)
             return np.where(np.isfinite(S), S, 0.0)
 
-        stages = []
-        win = min(self.start_window, record.duration)
-        nfev = 0
-        while True:
-            m = min(n, int(round(win / dt)) + 1)
+        def solve(th0: np.ndarray, m: int):
             if bounded:
-                theta = np.clip(theta, lower + 1e-12 * (lower != -np.inf), upper)
-            sol = least_squares(fun, theta, jac=jac, args=(m,),
-                                method="trf" if bounded else "lm",
-                                bounds=(lower, upper) if bounded else (-np.inf, np.inf),
-                                x_scale="jac", max_nfev=self.max_nfev, xtol=1e-12, ftol=1e-12,
-                                gtol=1e-12)
-            nfev += sol.nfev
-            theta = sol.x
-            stages.append({"window_s": (m - 1) * dt, "nfev": int(sol.nfev),
-                           "rms": float(np.sqrt(np.mean(sol.fun**2))), "status": int(sol.status)})
-            if m == n:
-                break
-            win *= self.growth
+                th0 = np.clip(th0, lower + 1e-12 * (lower != -np.inf), upper)
+            return least_squares(fun, th0, jac=jac, args=(m,),
+                                 method="trf" if bounded else "lm",
+                                 bounds=(lower, upper) if bounded else (-np.inf, np.inf),
+                                 x_scale="jac", max_nfev=self.max_nfev, xtol=1e-12, ftol=1e-12,
+                                 gtol=1e-12)
+
+        def growing(th: np.ndarray, win: float):
+            stages = []
+            while True:
+                m = min(n, int(round(win / dt)) + 1)
+                sol = solve(th, m)
+                th = sol.x
+                stages.append({"window_s": (m - 1) * dt, "nfev": int(sol.nfev),
+                               "rms": float(np.sqrt(np.mean(sol.fun**2))),
+                               "status": int(sol.status)})
+                if m == n:
+                    return sol, stages
+                win *= self.growth
+
+        tries = []
+        if self.start_window == "auto":
+            sol = solve(theta, n)
+            tries.append((sol, [{"window_s": (n - 1) * dt, "nfev": int(sol.nfev),
+                                 "rms": float(np.sqrt(np.mean(sol.fun**2))),
+                                 "status": int(sol.status)}]))
+            sigma = noise_std(y)
+            if tries[0][1][0]["rms"] > 1.5 * sigma + 1e-4 * float(np.ptp(y)):
+                tries.append(growing(theta, min(2.0, record.duration)))
+        else:
+            if not isinstance(self.start_window, (int, float)) or self.start_window <= 0:
+                raise InputError("oe: start_window must be 'auto' or a positive number of s")
+            tries.append(growing(theta, min(float(self.start_window), record.duration)))
+        sol, stages = min(tries, key=lambda tr: float(tr[0].cost) if tr[0].status > 0
+                          and np.all(np.isfinite(tr[0].x)) else np.inf)
+        theta = sol.x
+        nfev = sum(st["nfev"] for _, sts in tries for st in sts)
         if sol.status <= 0 or not np.all(np.isfinite(theta)):
             raise ConvergenceError(f"oe: least squares did not converge ({sol.message})")
         xs, S = simulate(theta, n)
@@ -189,7 +215,7 @@ class OutputError(Estimator):
         if bounded and np.any(np.isclose(theta, lower) | np.isclose(theta, upper)):
             warnings.append("oe: a coefficient sits on its sign bound")
             trusted = False
-        diag = {"stages": stages, "nfev": nfev, "n_samples": n,
+        diag = {"stages": stages, "nfev": nfev, "n_samples": n, "attempts": len(tries),
                 "rms": float(np.sqrt(np.mean(resid**2))), "sigma_est": math.sqrt(s2),
                 "x0": float(theta[nt]), "v0": float(theta[nt + 1]),
                 "x0_se": float(se[nt]), "v0_se": float(se[nt + 1]),
