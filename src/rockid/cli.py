@@ -62,6 +62,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="an estimator setting, e.g. --set regressors=literal")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+
+    p = sub.add_parser("analyze", help="limit cycle, suppression and hysteresis of a model")
+    p.add_argument("file", help="a CSV record (identified first) or the JSON of identify --json")
+    p.add_argument("--time-col", default="t")
+    p.add_argument("--angle-col", default="chi")
+    p.add_argument("--input-col", default=None)
+    p.add_argument("--degrees", action="store_true")
+    p.add_argument("--method", default="ftr", choices=available(),
+                   help="estimator used when FILE is a record")
+    p.add_argument("--terms", default="chi,chidot,chidot*|chi|")
+    p.add_argument("--d1-range", default=None, metavar="LO,HI",
+                   help="also scan stiffness D1 over this range for the cycle's boundaries")
+    p.add_argument("--figures", default=None, metavar="DIR",
+                   help="write transient and hysteresis figures (PNG) here")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
     return parser
 
 
@@ -93,7 +108,63 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     return 0
 
 
-_COMMANDS = {"simulate": _cmd_simulate, "identify": _cmd_identify}
+def _cmd_analyze(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .analysis import analyze, hysteresis
+    from .model import RollModel
+
+    path = Path(args.file)
+    if path.suffix.lower() == ".json":
+        try:
+            data = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise InputError(f"no such file: {path}") from None
+        except json.JSONDecodeError as exc:
+            raise InputError(f"{path} is not valid JSON ({exc.msg}); give the output of "
+                             "identify --json") from None
+        model = RollModel.from_dict(data)
+    else:
+        from . import identify
+        from .records import load_record
+
+        rec = load_record(path, time_col=args.time_col, angle_col=args.angle_col,
+                          input_col=args.input_col, degrees=args.degrees)
+        res = identify(rec, method=args.method, terms=args.terms)
+        model = res.model
+    d1_range = None
+    if args.d1_range:
+        try:
+            lo, hi = (float(v) for v in args.d1_range.split(","))
+        except ValueError:
+            raise InputError(f"--d1-range takes LO,HI, got '{args.d1_range}'") from None
+        d1_range = (lo, hi)
+    out = analyze(model, d1_range=d1_range)
+    if args.figures:
+        from .report.figures import hysteresis_figure, transient_figure
+
+        fig_dir = Path(args.figures)
+        fig_dir.mkdir(parents=True, exist_ok=True)
+        transient_figure(model, 0.1, fig_dir / "transient.png")
+        if out["limit_cycle"] is not None:
+            hysteresis_figure(hysteresis(model), fig_dir / "hysteresis.png")
+    if args.json:
+        print(json.dumps(out, default=float))
+    else:
+        lc = out["limit_cycle"]
+        print(f"model: {model}")
+        if lc is None:
+            print("limit cycle: none")
+        else:
+            print(f"limit cycle: amplitude {lc['amplitude']:.5g} rad, omega {lc['omega']:.5g} "
+                  f"rad/s, mean {lc['mean']:+.3g} rad (simulation)")
+        sd = out["suppressing_damping"]
+        print("least added damping that suppresses it: "
+              + ("none needed" if sd is None else f"{sd:.5g} 1/s"))
+    return 0
+
+
+_COMMANDS = {"simulate": _cmd_simulate, "identify": _cmd_identify, "analyze": _cmd_analyze}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -269,6 +269,11 @@ def _simulate_cycle(model: RollModel, x0: float, t_max: float) -> LimitCycle | N
             converged = abs(ext[-1] - ext[-3]) < 1e-9 and abs(ext[-2] - ext[-4]) < 1e-9
     if len(tops) < 8:
         return None
+    if not converged:
+        # still settling at t_max: a decaying envelope means no cycle (only a slow decay)
+        mags = np.abs(np.array([v for _, v in tops]) - float(np.mean([v for _, v in tops[-8:]])))
+        if mags[-1] < mags[len(mags) // 2] * (1 - 1e-6):
+            return None
     ext = np.array([v for _, v in tops[-4:]])
     times = np.array([tt for tt, _ in tops[-5:]])  # 5 extrema span two periods
     hi, lo = ext.max(), ext.min()
