@@ -58,10 +58,25 @@ def build_parser() -> argparse.ArgumentParser:
     _add_record_args(p)
     p.add_argument("--method", default="bt", choices=available())
     p.add_argument("--terms", default="chi,chidot,chidot*|chi|",
-                   help="comma-separated term names, poly:N or poly:N+abs")
+                   help="comma-separated term names, poly:N or poly:N+abs, or auto "
+                        "(stepwise selection from poly:3+abs first)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="an estimator setting, e.g. --set regressors=literal")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+
+    p = sub.add_parser("select", help="choose the model terms by stepwise regression")
+    _add_record_args(p)
+    p.add_argument("--method", default="ftr", choices=["ftr", "ee", "bt"],
+                   help="the estimator whose regression is searched (default ftr)")
+    p.add_argument("--candidates", default="poly:3+abs",
+                   help="candidate terms: names, poly:N or poly:N+abs")
+    p.add_argument("--f-in", type=float, default=4.0, help="partial F to enter")
+    p.add_argument("--f-out", type=float, default=4.0, help="partial F to stay")
+    p.add_argument("--min-share", type=float, default=0.005,
+                   help="least share of the fitted output a term must carry")
+    p.add_argument("--degree-table", type=int, default=0, metavar="N",
+                   help="also build the degree table up to degree N (Table 2)")
+    p.add_argument("--json", action="store_true")
 
     p = sub.add_parser("analyze", help="limit cycle, suppression and hysteresis of a model")
     p.add_argument("file", help="a CSV record (identified first) or the JSON of identify --json")
@@ -90,13 +105,40 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_select(args: argparse.Namespace) -> int:
+    from .records import load_record
+    from .selection import select
+
+    rec = load_record(args.file, time_col=args.time_col, angle_col=args.angle_col,
+                      input_col=args.input_col, degrees=args.degrees)
+    sel = select(rec, args.method, args.candidates, f_in=args.f_in, f_out=args.f_out,
+                 min_share=args.min_share, degree_table_max=args.degree_table or None)
+    if args.json:
+        print(json.dumps(sel.to_dict()))
+    else:
+        print(sel.table())
+    return 0
+
+
 def _cmd_identify(args: argparse.Namespace) -> int:
     from . import identify
     from .records import load_record
 
     rec = load_record(args.file, time_col=args.time_col, angle_col=args.angle_col,
                       input_col=args.input_col, degrees=args.degrees)
-    res = identify(rec, method=args.method, terms=args.terms, **_parse_settings(args.set))
+    terms = args.terms
+    selection = None
+    if terms.strip().lower() == "auto":
+        from .selection import select
+
+        selection = select(rec, "ftr" if args.method in ("ftr", "oe", "sindy") else
+                           args.method)
+        terms = ",".join(selection.selected_terms)
+    res = identify(rec, method=args.method, terms=terms, **_parse_settings(args.set))
+    if selection is not None:
+        res.diagnostics["selection"] = {"method": selection.method,
+                                        "selected_terms": selection.selected_terms,
+                                        "set_aside": selection.set_aside}
     if args.json:
         print(res.to_json())
     else:
@@ -164,7 +206,8 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
-_COMMANDS = {"simulate": _cmd_simulate, "identify": _cmd_identify, "analyze": _cmd_analyze}
+_COMMANDS = {"simulate": _cmd_simulate, "identify": _cmd_identify, "select": _cmd_select,
+             "analyze": _cmd_analyze}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

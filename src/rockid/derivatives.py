@@ -84,6 +84,8 @@ def differentiate(t: np.ndarray, x: np.ndarray, method: str = "auto", *, window:
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
     """(keep, xdot, xddot, info): derivatives on the samples ``keep`` (a boolean mask).
 
+    Smoothing methods also return the smoothed state in ``info["smoothed"]``.
+
     ``omega0`` (rad/s), the fundamental, sets the Savitzky–Golay window when
     none is given (found from the spectrum when not passed). ``info`` says
     what was done (method, window, noise estimate).
@@ -141,6 +143,7 @@ def differentiate(t: np.ndarray, x: np.ndarray, method: str = "auto", *, window:
         # the ends are dropped, so the cheap mirror extension serves there
         xd = savgol_filter(x, window, order, deriv=1, delta=dt, mode="mirror")
         xdd = savgol_filter(x, window, order, deriv=2, delta=dt, mode="mirror")
+        info["smoothed"] = savgol_filter(x, window, order, mode="mirror")
         half = window // 2
         keep[:half] = keep[-half:] = False
         info["window"] = window
@@ -157,4 +160,5 @@ def differentiate(t: np.ndarray, x: np.ndarray, method: str = "auto", *, window:
         xd = spl.derivative(1)(t)
         xdd = spl.derivative(2)(t)
         info["noise_std_est"] = sigma
+        info["smoothed"] = spl(t)
     return keep, xd, xdd, info

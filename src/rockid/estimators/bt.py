@@ -208,8 +208,11 @@ class BTEstimator(Estimator):
             return float(self.trim), 0.0
         if self.trim == "mean":
             return float(np.mean(chi)), 0.0
+        if self.trim == "none":
+            return 0.0, 0.0
         if self.trim != "auto":
-            raise InputError(f"bt: trim={self.trim!r}; use 'auto', 'mean' or a number (rad)")
+            raise InputError(f"bt: trim={self.trim!r}; use 'auto', 'mean', 'none' or a number "
+                             "(rad)")
         trim, se = estimate_trim(ext)
         return significant_trim(trim, se, chi), se
 

@@ -69,6 +69,10 @@ class EquationError(Estimator):
         u = None if record.u is None else record.u[keep]
         if any(t.is_input for t in terms) and record.u is None:
             raise InputError("terms include u but the record has no input column")
+        if dinfo.get("smoothed") is not None:
+            # the state the regressors see comes from the same local fit as the
+            # derivatives: raw noise inside |chi| or chi^n would bias them
+            x = dinfo.pop("smoothed")
         X = design_matrix(terms, x[keep], xd[keep], u)
         return X, xdd[keep], {"trim": trim, "trim_se": trim_se, "differentiation": dinfo,
                               "keep": keep}

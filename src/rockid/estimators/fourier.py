@@ -160,6 +160,38 @@ class FourierRegression(Estimator):
         return {"w": w, "y": -(w**2) * X, "A": A, "X": X, "trim": trim, "omega0": omega0,
                 "dinfo": dinfo, "T": T}
 
+    def regression(self, record: RollRecord, terms: tuple[Term, ...]
+                   ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+        """The weighted real regression, for model-structure selection.
+
+        Columns: the terms, then the two end terms (``info["extra"]``, always
+        kept). Weights 1/|-w^2 - D_chi - j w D_chidot|^2 from a fit of the
+        linear terms alone, so no candidate set shapes its own weights. Bands
+        around every harmonic up to the highest odd one asked for (even
+        harmonics too, where the even terms live).
+        """
+        sel = self.get_params()
+        top = max(self.harmonics)
+        even = any(not t.is_odd and not t.is_input for t in terms)
+        self.harmonics = tuple(range(1, top + 1)) if even else self.harmonics
+        try:
+            tr = self.transforms(record, terms)
+            lin = [t for t in (_CHI, _CHIDOT)]
+            tr_lin = self.transforms(record, tuple(lin))
+        finally:
+            self.set_params(**sel)
+        w, y = tr["w"], tr["y"]
+        base = np.column_stack((tr_lin["A"], np.ones_like(w), 1j * w))
+        th, *_ = np.linalg.lstsq(np.vstack((base.real, base.imag)),
+                                 np.concatenate((y.real, y.imag)), rcond=None)
+        H = _linear_part(w, th, 0, 1)
+        sw = 1.0 / np.maximum(np.abs(H), 1e-6)
+        full = np.column_stack((tr["A"], np.ones_like(w), 1j * w)) * sw[:, None]
+        yw = y * sw
+        X = np.vstack((full.real, full.imag))
+        yr = np.concatenate((yw.real, yw.imag))
+        return X, yr, {"extra": ["end term c0", "end term c1"], "trim": tr["trim"]}
+
     def _fit(self, record: RollRecord, terms: tuple[Term, ...]) -> Identification:
         if self.noise not in ("white", "coloured", "auto"):
             raise InputError("ftr: noise must be 'white', 'coloured' or 'auto'")
