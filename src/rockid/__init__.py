@@ -26,7 +26,9 @@ from .estimators import available, get_estimator
 from .estimators.base import Estimator, Identification
 from .model import LimitCycle, RollModel
 from .records import RollRecord, load_record
+from .selection import select
 from .terms import Term, parse_terms
+from .uncertainty import crlb
 
 __version__ = "0.1.0"
 
@@ -34,7 +36,7 @@ __all__ = [
     "CASES", "ConvergenceError", "Estimator", "IdentifiabilityError", "Identification",
     "InputError", "LimitCycle", "RecordError", "RockidError", "RollModel", "RollRecord",
     "Term", "TermError", "available", "get_case", "get_estimator", "identify",
-    "load_record", "parse_terms", "simulate",
+    "load_record", "parse_terms", "select", "simulate", "crlb",
 ]
 
 

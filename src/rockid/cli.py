@@ -64,6 +64,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="an estimator setting, e.g. --set regressors=literal")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
 
+    p = sub.add_parser("bench", help="score every estimator on the case variants (the main job)")
+    p.add_argument("--quick", action="store_true", help="a small grid (under a minute)")
+    p.add_argument("--cases", nargs="+", default=None,
+                   help="built-in case names and/or TOML files of cases (default delta80)")
+    p.add_argument("--methods", nargs="+", default=None, help="estimators (default: all five)")
+    p.add_argument("--noise", nargs="+", type=float, default=None,
+                   help="white-noise levels, rad (default 0 0.001 0.005 0.01 0.02 0.05)")
+    p.add_argument("--seeds", type=int, default=None, help="seeds per noisy cell (20; quick 5)")
+    p.add_argument("--jobs", type=int, default=None, help="local worker processes (all cores)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on a Dask cluster at this scheduler address")
+    p.add_argument("--out", default=None, help="report folder (reports/bench; quick: "
+                   "reports/bench-quick)")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+
     p = sub.add_parser("select", help="choose the model terms by stepwise regression")
     _add_record_args(p)
     p.add_argument("--method", default="ftr", choices=["ftr", "ee", "bt"],
@@ -102,6 +117,29 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                    noise_std=args.noise_std, seed=args.seed)
     rec.to_csv(args.output)
     print(f"wrote {rec.n} samples of case {args.case} to {args.output}", file=sys.stderr)
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    import time
+
+    from .bench import run_bench
+
+    out = args.out or ("reports/bench-quick" if args.quick else "reports/bench")
+    cmd = "rockid bench" + (" " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "")
+    t0 = time.perf_counter()
+    try:
+        res = run_bench(quick=args.quick, cases=args.cases, methods=args.methods,
+                        noise=args.noise, seeds=args.seeds, jobs=args.jobs,
+                        scheduler=args.scheduler, out=out, quiet=args.quiet, command=cmd)
+    except KeyboardInterrupt:
+        print(f"\nrockid: interrupted; finished trials are in {out}/trials.csv, run the same "
+              "command again to resume", file=sys.stderr)
+        return 130
+    meta = res["meta"]
+    print(f"{meta['n_trials']} trials ({meta['n_run']} run now) in "
+          f"{time.perf_counter() - t0:.1f} s wall, {meta['trials_per_s']:.1f} trials/s; "
+          f"report: {out}/summary.md")
     return 0
 
 
@@ -206,7 +244,8 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
-_COMMANDS = {"simulate": _cmd_simulate, "identify": _cmd_identify, "select": _cmd_select,
+_COMMANDS = {"simulate": _cmd_simulate, "identify": _cmd_identify, "bench": _cmd_bench,
+             "select": _cmd_select,
              "analyze": _cmd_analyze}
 
 

@@ -205,8 +205,14 @@ class Estimator(ABC):
         result = self._fit(record, terms)
         result.runtime_s = time.perf_counter() - start
         self.result_ = result
-        self.params_ = result.params
         return self
+
+    @property
+    def params_(self):
+        """The fitted coefficients (pandas Series; built on demand to keep pandas lazy)."""
+        if not hasattr(self, "result_"):
+            raise AttributeError("params_: call fit() first")
+        return self.result_.params
 
     def _preload(self) -> None:
         """Import the heavy libraries the method needs (outside the timed section)."""

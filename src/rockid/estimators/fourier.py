@@ -292,7 +292,7 @@ def _identifiability(terms: tuple[Term, ...], coef: np.ndarray, cov: np.ndarray,
     np.fill_diagonal(corr, 0.0)
     i, j = np.unravel_index(np.argmax(np.abs(corr)), corr.shape)
     diag["max_correlation"] = {"terms": [terms[i].name, terms[j].name], "value": float(corr[i, j])}
-    if abs(corr[i, j]) > 0.995:
+    if abs(corr[i, j]) > 0.9995:  # variance inflation above 1000
         # the combination D_i + beta D_j that the record does determine
         beta = -cov[i, j] / cov[j, j]
         value = coef[i] + beta * coef[j]

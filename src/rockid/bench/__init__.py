@@ -1,0 +1,80 @@
+"""The benchmark harness: every estimator on every case variant, scored against the CRLB.
+
+``run_bench`` expands the grid, runs what the store does not hold yet (local
+processes or a Dask cluster), aggregates and writes the report.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+from .grid import (
+    BenchCase,
+    Trial,
+    Variant,
+    builtin_case,
+    default_variants,
+    expand,
+    load_cases,
+    quick_variants,
+)
+
+__all__ = ["BenchCase", "Variant", "Trial", "run_bench", "DEFAULT_METHODS"]
+
+DEFAULT_METHODS = ["bt", "ftr", "oe", "ee", "sindy"]
+
+
+def run_bench(*, quick: bool = False, cases: list[str] | None = None,
+              methods: list[str] | None = None, noise: list[float] | None = None,
+              seeds: int | None = None, jobs: int | None = None, scheduler: str | None = None,
+              out: str | Path = "reports/bench", quiet: bool = False,
+              command: str = "rockid bench") -> dict[str, Any]:
+    """Run (or resume) the grid and write the report; returns the run's summary."""
+    from ..errors import InputError
+    from ..estimators import available
+    from ..report.bench_report import write_report
+    from .runner import crlb_table, read_store, run_trials, store_columns, truth_cycles
+    from .scores import aggregate
+
+    methods = methods or list(DEFAULT_METHODS)
+    unknown = [m for m in methods if m not in available()]
+    if unknown:
+        raise InputError(f"unknown method(s) {', '.join(unknown)}; available: "
+                         f"{', '.join(available())}")
+    case_objs: list[BenchCase] = []
+    for c in cases or ["delta80"]:
+        if c.endswith(".toml"):
+            case_objs.extend(load_cases(c))
+        else:
+            case_objs.append(builtin_case(c))
+    variants = quick_variants(noise) if quick else default_variants(noise)
+    seeds = seeds if seeds is not None else (5 if quick else 20)
+    if seeds < 1:
+        raise InputError("--seeds must be at least 1")
+    jobs = jobs if jobs is not None else (os.cpu_count() or 1)
+    out = Path(out)
+    trials = expand(case_objs, variants, methods, seeds)
+    t0 = time.perf_counter()
+    truth_lc = truth_cycles(case_objs)
+    bounds = crlb_table(case_objs, variants)
+    store = out / "trials.csv"
+    n_run, run_s = run_trials(trials, store, truth_lc, bounds, jobs=jobs, scheduler=scheduler,
+                              quiet=quiet, columns=store_columns(case_objs))
+    df = read_store(store)
+    keys = {t.key for t in trials}
+    df = df[df["key"].isin(keys)].sort_values("key").reset_index(drop=True)
+    agg = aggregate(df, bounds, {c.name: c.model.names for c in case_objs},
+                    {c.name: dict(zip(c.model.names, c.coefficients)) for c in case_objs})
+    wall = time.perf_counter() - t0
+    meta = {"command": command, "n_trials": len(trials), "n_run": n_run, "wall_s": wall,
+            "run_s": run_s, "trials_per_s": n_run / run_s if run_s > 0 and n_run else 0.0,
+            "workers": f"Dask scheduler {scheduler}" if scheduler else f"{jobs} local process(es)",
+            "methods": methods, "seeds": seeds, "cases": [c.name for c in case_objs],
+            "variants": [v.name for v in variants],
+            "case_objects": {c.name: c for c in case_objs}}
+    files = write_report(out, df, agg, meta)
+    meta.pop("case_objects")
+    return {"meta": meta, "aggregates": agg, "trials": df, "files": files}

@@ -1,0 +1,210 @@
+"""The benchmark grid: cases, their variants, and the trials they expand to.
+
+A *case* is a model with known coefficients and how its record is made
+(initial state, step, length). A *variant* says how the record is spoiled:
+white noise, AR(1) noise, outliers, quantisation (an encoder step), coarse
+sampling, a short record, a start above the limit cycle, a nonzero trim. A
+*trial* is case x variant x estimator x seed; its noise comes from
+``numpy.random.default_rng`` seeded by (seed, variant), so every trial is
+reproducible on its own, in any order, on any worker.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import tomllib
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..cases import CASES
+from ..errors import InputError
+from ..model import RollModel
+from ..records import RollRecord
+
+__all__ = ["BenchCase", "Variant", "Trial", "default_variants", "quick_variants",
+           "load_cases", "builtin_case", "expand", "make_record", "clean_record", "white",
+           "to_dict"]
+
+
+@dataclass(frozen=True)
+class BenchCase:
+    name: str
+    terms: tuple[str, ...]
+    coefficients: tuple[float, ...]
+    x0: float = 0.1
+    v0: float = 0.0
+    dt: float = 0.01
+    t_end: float = 30.0
+
+    @property
+    def model(self) -> RollModel:
+        return RollModel(list(self.terms), list(self.coefficients))
+
+
+@dataclass(frozen=True)
+class Variant:
+    """How the clean record is changed. ``kind``: white, ar1, outliers, quantised,
+    coarse, short, above, trim; ``sigma`` the white (or AR marginal) noise, rad."""
+
+    name: str
+    kind: str = "white"
+    sigma: float = 0.0
+    phi: float = 0.0  # AR(1) coefficient
+    outlier_fraction: float = 0.0
+    outlier_size: float = 0.0
+    step: float = 0.0  # quantisation step, rad
+    dt: float | None = None  # coarse sampling
+    t_end: float | None = None  # short record
+    x0: float | None = None  # start elsewhere
+    trim: float = 0.0
+
+    @property
+    def seeded(self) -> bool:
+        """Whether seeds give different records (noise-free variants need one)."""
+        return self.sigma > 0 or self.outlier_fraction > 0
+
+
+@dataclass(frozen=True)
+class Trial:
+    case: BenchCase
+    variant: Variant
+    method: str
+    seed: int
+
+    @property
+    def key(self) -> str:
+        return f"{self.case.name}|{self.variant.name}|{self.method}|{self.seed}"
+
+
+def white(sigma: float) -> Variant:
+    return Variant(f"white {sigma:g}", "white", sigma)
+
+
+def default_variants(noise: list[float] | None = None) -> list[Variant]:
+    levels = noise if noise is not None else [0.0, 0.001, 0.005, 0.01, 0.02, 0.05]
+    return [white(s) for s in levels] + [
+        Variant("ar1 0.01 phi 0.9", "ar1", 0.01, phi=0.9),
+        Variant("outliers 1% 0.2 rad + white 0.01", "outliers", 0.01, outlier_fraction=0.01,
+                outlier_size=0.2),
+        Variant("quantised 0.005 rad", "quantised", 0.0, step=0.005),
+        Variant("coarse dt 0.025 + white 0.01", "coarse", 0.01, dt=0.025),
+        Variant("short 10 s + white 0.01", "short", 0.01, t_end=10.0),
+        Variant("above the cycle x0 1.0 + white 0.01", "above", 0.01, x0=1.0),
+        Variant("trim -0.24 rad + white 0.01", "trim", 0.01, trim=-0.24),
+    ]
+
+
+def quick_variants(noise: list[float] | None = None) -> list[Variant]:
+    levels = noise if noise is not None else [0.0, 0.01, 0.05]
+    return [white(s) for s in levels] + [Variant("ar1 0.01 phi 0.9", "ar1", 0.01, phi=0.9)]
+
+
+def builtin_case(name: str) -> BenchCase:
+    try:
+        c = CASES[name]
+    except KeyError:
+        raise InputError(f"unknown case '{name}'; built-in: {', '.join(CASES)}, or give a "
+                         "TOML file of cases") from None
+    return BenchCase(name, tuple(c.model.names), tuple(float(v) for v in c.model.coefficients),
+                     c.x0, c.v0, c.dt, c.t_end)
+
+
+def load_cases(path: str | Path) -> list[BenchCase]:
+    """Cases from a TOML file::
+
+        [cases.nayfeh]
+        terms = ["chi", "chidot", "chi^3", "chi^2*chidot"]
+        coefficients = [-25.0, 0.3, -8.0, -3.0]
+        x0 = 0.1      # optional, rad
+        dt = 0.01     # optional, s
+        t_end = 30.0  # optional, s
+    """
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise InputError(f"no such case file: {path}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path} is not valid TOML: {exc}") from None
+    out = []
+    for name, spec in (data.get("cases") or {}).items():
+        try:
+            terms = tuple(spec["terms"])
+            coef = tuple(float(c) for c in spec["coefficients"])
+        except (KeyError, TypeError, ValueError):
+            raise InputError(f"case '{name}' in {path} needs 'terms' and numeric "
+                             "'coefficients'") from None
+        RollModel(list(terms), list(coef))  # validates names and counts
+        out.append(BenchCase(name, terms, coef, float(spec.get("x0", 0.1)),
+                             float(spec.get("v0", 0.0)), float(spec.get("dt", 0.01)),
+                             float(spec.get("t_end", 30.0))))
+    if not out:
+        raise InputError(f"{path} defines no [cases.NAME] tables")
+    return out
+
+
+def expand(cases: list[BenchCase], variants: list[Variant], methods: list[str],
+           seeds: int) -> list[Trial]:
+    trials = []
+    for case in cases:
+        for var in variants:
+            for method in methods:
+                for seed in range(seeds if var.seeded else 1):
+                    trials.append(Trial(case, var, method, seed))
+    return trials
+
+
+def _base_config(case: BenchCase, var: Variant) -> tuple[float, float, float, float]:
+    return (var.dt or case.dt, var.t_end or case.t_end,
+            case.x0 if var.x0 is None else var.x0, case.v0)
+
+
+_CLEAN: dict[tuple, RollRecord] = {}
+
+
+def clean_record(case: BenchCase, var: Variant) -> RollRecord:
+    """The noise-free record of a case under a variant's sampling (cached per process)."""
+    key = (case, _base_config(case, var))
+    if key not in _CLEAN:
+        dt, t_end, x0, v0 = _base_config(case, var)
+        _CLEAN[key] = case.model.simulate(t_end=t_end, dt=dt, x0=x0, v0=v0)
+    return _CLEAN[key]
+
+
+def _rng(seed: int, var: Variant) -> np.random.Generator:
+    digest = hashlib.sha256(f"{seed}|{var.name}".encode()).digest()
+    return np.random.default_rng(int.from_bytes(digest[:8], "little"))
+
+
+def make_record(case: BenchCase, var: Variant, seed: int) -> tuple[RollRecord, RollRecord]:
+    """(spoiled record, clean record) for one trial."""
+    clean = clean_record(case, var)
+    chi = clean.chi.copy()
+    rng = _rng(seed, var)
+    n = chi.size
+    if var.kind == "ar1":
+        e = rng.normal(0.0, var.sigma * np.sqrt(1 - var.phi**2), n + 500)
+        ar = np.empty_like(e)
+        ar[0] = e[0] / np.sqrt(1 - var.phi**2)
+        for i in range(1, e.size):
+            ar[i] = var.phi * ar[i - 1] + e[i]
+        chi = chi + ar[500:]
+    elif var.sigma > 0:
+        chi = chi + rng.normal(0.0, var.sigma, n)
+    if var.outlier_fraction > 0:
+        k = max(1, int(round(var.outlier_fraction * n)))
+        idx = rng.choice(n, size=k, replace=False)
+        chi[idx] += rng.choice([-1.0, 1.0], size=k) * var.outlier_size
+    if var.step > 0:
+        chi = np.round(chi / var.step) * var.step
+    chi = chi + var.trim
+    meta = {"case": case.name, "variant": var.name, "seed": seed}
+    return RollRecord(clean.t.copy(), chi, None, meta, check_units=False), clean
+
+
+def to_dict(obj: Any) -> dict[str, Any]:
+    return asdict(obj)
+
+

@@ -1,0 +1,159 @@
+"""Scores of one trial, and their aggregates per estimator x variant.
+
+Per trial: coefficient errors (% of truth and in Cramér–Rao units), failure
+(an exception, a failed convergence, a damping term of the wrong sign, or an
+untrusted result), the identified model's limit-cycle amplitude and frequency
+error (harmonic balance against the true model's simulated cycle), the fit of
+its simulated response to the noise-free record (NRMSE and Theil's
+inequality coefficient), and the runtime.
+
+Aggregates: bias and spread (with 95 % intervals over seeds), efficiency =
+spread / CRLB, failure rate (Wilson interval), median runtime.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConvergenceError, RockidError
+from ..model import RollModel
+from ..terms import parse_terms
+
+__all__ = ["score_trial", "aggregate", "response_fit"]
+
+
+def response_fit(model: RollModel, record_t: np.ndarray, reference: np.ndarray,
+                 x0: float, v0: float) -> tuple[float, float]:
+    """(NRMSE, Theil's U) of the model's response from (x0, v0) against ``reference``."""
+    from .. import _kernels
+
+    dt = float(np.median(np.diff(record_t)))
+    nsub = max(1, int(math.ceil(dt / 0.005)))
+    E = _kernels.exponents(model.terms)
+    sim, _ = _kernels.simulate_sens(model.coefficients.astype(float), E, x0, v0, dt,
+                                    record_t.size, np.zeros(record_t.size), nsub)
+    sim = sim + model.trim
+    if not np.all(np.isfinite(sim)):
+        return math.inf, 1.0
+    ref = reference
+    err = sim - ref
+    nrmse = float(np.sqrt(np.mean(err**2)) / np.sqrt(np.mean((ref - ref.mean()) ** 2)))
+    theil = float(np.sqrt(np.mean(err**2)) /
+                  (np.sqrt(np.mean(sim**2)) + np.sqrt(np.mean(ref**2))))
+    return nrmse, theil
+
+
+def score_trial(trial, record, clean, truth_lc: dict[str, float] | None,
+                crlb: dict[str, float] | None) -> dict[str, Any]:
+    """Run one trial's estimator on its record and score it (a flat dict for the store)."""
+    from .. import identify
+
+    case = trial.case
+    names = [t.name for t in parse_terms(list(case.terms))]
+    truth = dict(zip(names, case.coefficients))
+    row: dict[str, Any] = {"key": trial.key, "case": case.name, "variant": trial.variant.name,
+                           "sigma": trial.variant.sigma, "method": trial.method,
+                           "seed": trial.seed, "failed": False, "failure": ""}
+    start = time.perf_counter()
+    try:
+        res = identify(record, trial.method, terms=",".join(case.terms))
+    except ConvergenceError as exc:
+        row.update(failed=True, failure=f"not converged: {exc}"[:300])
+    except RockidError as exc:
+        row.update(failed=True, failure=f"error: {exc}"[:300])
+    except Exception as exc:  # an estimator bug must be counted, not crash the grid
+        row.update(failed=True, failure=f"exception {type(exc).__name__}: {exc}"[:300])
+    wall = time.perf_counter() - start
+    if row["failed"]:
+        row["runtime_s"] = wall
+        return row
+    row["runtime_s"] = res.runtime_s
+    coef = dict(zip(res.names, res.coefficients))
+    for name, true in truth.items():
+        est = coef.get(name, math.nan)
+        row[f"coef {name}"] = est
+        row[f"err% {name}"] = 100 * (est / true - 1) if true else math.nan
+        b = (crlb or {}).get(name)
+        row[f"err/crlb {name}"] = (est - true) / b if b else math.nan
+    damping = [t.name for t in parse_terms(list(case.terms)) if t.q % 2 or t.s % 2]
+    wrong = [n for n in damping if np.sign(coef.get(n, 0.0)) != np.sign(truth[n])]
+    if wrong:
+        row.update(failed=True, failure=f"wrong sign of {', '.join(wrong)}")
+    elif not res.trusted:
+        row.update(failed=True, failure="untrusted: " + "; ".join(res.warnings)[:280])
+    try:
+        from ..harmonic import balance
+
+        lcs = [c for c in balance(res.model, n_grid=40) if c.stable]
+    except RockidError:
+        lcs = []
+    if truth_lc and lcs:
+        lc = min(lcs, key=lambda c: abs(c.amplitude - truth_lc["amplitude"]))
+        row["lco amplitude err%"] = 100 * (lc.amplitude / truth_lc["amplitude"] - 1)
+        row["lco omega err%"] = 100 * (lc.omega / truth_lc["omega"] - 1)
+    else:
+        row["lco amplitude err%"] = math.nan
+        row["lco omega err%"] = math.nan
+    # the identified model, from the true initial state, against the noise-free record
+    # (with the variant's trim, which the model carries as its own trim)
+    x0 = float(clean.metadata.get("x0", clean.chi[0]))
+    v0 = float(clean.metadata.get("v0", 0.0))
+    row["nrmse"], row["theil"] = response_fit(res.model, clean.t,
+                                              clean.chi + trial.variant.trim, x0, v0)
+    return row
+
+
+def _wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    if n == 0:
+        return math.nan, math.nan
+    p = k / n
+    den = 1 + z**2 / n
+    centre = (p + z**2 / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / den
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def aggregate(trials, crlb: dict[tuple[str, str], dict[str, float]],
+              case_terms: dict[str, list[str]], truth: dict[str, dict[str, float]]):
+    """Aggregates per case x variant x method x term (a pandas DataFrame)."""
+    import pandas as pd
+
+    rows = []
+    for (case, variant, method), g in trials.groupby(["case", "variant", "method"], sort=True):
+        n = len(g)
+        ok = g[~g["failed"]]
+        k = int(g["failed"].sum())
+        lo, hi = _wilson(k, n)
+        for name in case_terms[case]:
+            est = ok[f"coef {name}"].to_numpy(dtype=float)
+            m = est.size
+            true = truth[case][name]
+            b = crlb.get((case, variant), {}).get(name)
+            bias = float(est.mean() - true) if m else math.nan
+            spread = float(est.std(ddof=1)) if m > 1 else math.nan
+            half = 1.96 * spread / math.sqrt(m) if m > 1 else math.nan
+            # chi-square interval of a standard deviation, normal approximation
+            s_lo = spread * (1 - 1.96 / math.sqrt(2 * (m - 1))) if m > 2 else math.nan
+            s_hi = spread * (1 + 1.96 / math.sqrt(2 * (m - 1))) if m > 2 else math.nan
+            rows.append({
+                "case": case, "variant": variant, "method": method, "term": name,
+                "sigma": float(g["sigma"].iloc[0]), "trials": n, "failures": k,
+                "failure_rate": k / n, "failure_ci_lo": lo, "failure_ci_hi": hi,
+                "truth": true, "bias": bias, "bias_ci_half": half,
+                "bias_pct": 100 * bias / true if true else math.nan,  # as err%: est/true - 1
+                "spread": spread, "spread_ci_lo": s_lo, "spread_ci_hi": s_hi,
+                "spread_pct": 100 * spread / abs(true) if true else math.nan,
+                "crlb": b if b else math.nan,
+                "bias_crlb": bias / b if b else math.nan,
+                "efficiency": spread / b if b else math.nan,
+                "median_runtime_ms": 1e3 * float(g["runtime_s"].median()),
+                "lco_amplitude_err_pct": float(ok["lco amplitude err%"].abs().median())
+                if m else math.nan,
+                "nrmse_median": float(ok["nrmse"].median()) if m else math.nan,
+                "theil_median": float(ok["theil"].median()) if m else math.nan,
+            })
+    return pd.DataFrame(rows)
