@@ -16,12 +16,26 @@ from typing import Any
 from .errors import InputError, RockidError
 
 
-def _add_record_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("file", help="CSV record with a header row (t, chi[, u])")
-    p.add_argument("--time-col", default="t", help="name of the time column (s)")
+def _add_record_args(p: argparse.ArgumentParser,
+                     file_help: str = "CSV record with a header row (t, chi[, u])") -> None:
+    p.add_argument("file", help=file_help)
+    p.add_argument("--time-col", default="t", help="name of the time column")
     p.add_argument("--angle-col", default="chi", help="name of the roll-angle column")
     p.add_argument("--input-col", default=None, help="name of the input column, if any")
     p.add_argument("--degrees", action="store_true", help="the angle column is in degrees")
+    p.add_argument("--time-unit", default="s", choices=["s", "ms"], help="unit of the time column")
+    p.add_argument("--dt", type=float, default=None,
+                   help="the time column is a sample index; this is the step, s")
+    p.add_argument("--fill", action="store_true",
+                   help="interpolate over rows with a missing angle (short gaps only)")
+
+
+def _load(args: argparse.Namespace):
+    from .records import load_record
+
+    return load_record(args.file, time_col=args.time_col, angle_col=args.angle_col,
+                       input_col=args.input_col, degrees=args.degrees,
+                       time_unit=args.time_unit, dt=args.dt, fill=args.fill)
 
 
 def _parse_settings(items: Sequence[str]) -> dict[str, Any]:
@@ -94,11 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
 
     p = sub.add_parser("analyze", help="limit cycle, suppression and hysteresis of a model")
-    p.add_argument("file", help="a CSV record (identified first) or the JSON of identify --json")
-    p.add_argument("--time-col", default="t")
-    p.add_argument("--angle-col", default="chi")
-    p.add_argument("--input-col", default=None)
-    p.add_argument("--degrees", action="store_true")
+    _add_record_args(p, "a CSV record (identified first) or the JSON of identify --json")
     p.add_argument("--method", default="ftr", choices=available(),
                    help="estimator used when FILE is a record")
     p.add_argument("--terms", default="chi,chidot,chidot*|chi|")
@@ -144,11 +154,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_select(args: argparse.Namespace) -> int:
-    from .records import load_record
     from .selection import select
 
-    rec = load_record(args.file, time_col=args.time_col, angle_col=args.angle_col,
-                      input_col=args.input_col, degrees=args.degrees)
+    rec = _load(args)
     sel = select(rec, args.method, args.candidates, f_in=args.f_in, f_out=args.f_out,
                  min_share=args.min_share, degree_table_max=args.degree_table or None)
     if args.json:
@@ -160,10 +168,8 @@ def _cmd_select(args: argparse.Namespace) -> int:
 
 def _cmd_identify(args: argparse.Namespace) -> int:
     from . import identify
-    from .records import load_record
 
-    rec = load_record(args.file, time_col=args.time_col, angle_col=args.angle_col,
-                      input_col=args.input_col, degrees=args.degrees)
+    rec = _load(args)
     terms = args.terms
     selection = None
     if terms.strip().lower() == "auto":
@@ -181,6 +187,8 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         print(res.to_json())
     else:
         print(res.summary())
+    for note in res.diagnostics.get("checks", {}).get("notes", []):
+        print(f"rockid: note: {note}", file=sys.stderr)
     if not res.trusted:
         for w in res.warnings:
             print(f"rockid: warning: {w}", file=sys.stderr)
@@ -206,10 +214,8 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
         model = RollModel.from_dict(data)
     else:
         from . import identify
-        from .records import load_record
 
-        rec = load_record(path, time_col=args.time_col, angle_col=args.angle_col,
-                          input_col=args.input_col, degrees=args.degrees)
+        rec = _load(args)
         res = identify(rec, method=args.method, terms=args.terms)
         model = res.model
     d1_range = None

@@ -144,13 +144,20 @@ def _as_1d(name: str, values: Any) -> np.ndarray:
 
 
 def load_record(path: str | os.PathLike[str], *, time_col: str = "t", angle_col: str = "chi",
-                input_col: str | None = None, degrees: bool = False,
+                input_col: str | None = None, degrees: bool = False, time_unit: str = "s",
+                dt: float | None = None, fill: bool = False,
                 check_units: bool = True) -> RollRecord:
     """Read a record from a CSV file with a header row (contract 2).
 
     ``input_col`` defaults to ``u`` when the file has such a column. The
     delimiter (comma, semicolon, tab or spaces) is detected from the header.
+    ``time_unit`` is ``s`` or ``ms``; with ``dt`` the time column holds sample
+    indices (t = index * dt). ``fill`` drops rows whose angle is empty or NaN
+    and lets the estimators interpolate over those short gaps (reported);
+    without it such rows are refused.
     """
+    if time_unit not in ("s", "ms"):
+        raise RecordError(f"time unit '{time_unit}' is not s or ms")
     try:
         with open(path, newline="", encoding="utf-8-sig") as fh:
             text = fh.read()
@@ -196,8 +203,29 @@ def load_record(path: str | os.PathLike[str], *, time_col: str = "t", angle_col:
                                   f"'{cell}', not a number") from None
         cols[role] = vals
     chi = np.deg2rad(cols["angle"]) if degrees else cols["angle"]
-    meta = {"source": str(path), "degrees": degrees}
-    return RollRecord(cols["time"], chi, cols.get("input"), meta, check_units)
+    t = cols["time"]
+    if dt is not None:
+        if not dt > 0:
+            raise RecordError("--dt must be positive")
+        t = t * dt
+    elif time_unit == "ms":
+        t = t * 1e-3
+    u = cols.get("input")
+    meta: dict[str, Any] = {"source": str(path), "degrees": degrees}
+    if fill:
+        bad = ~np.isfinite(chi) | ~np.isfinite(t)
+        if u is not None:
+            bad |= ~np.isfinite(u)
+        if bad.any():
+            meta["filled"] = int(bad.sum())
+            t, chi = t[~bad], chi[~bad]
+            u = None if u is None else u[~bad]
+    elif not np.all(np.isfinite(chi)):
+        i = int(np.flatnonzero(~np.isfinite(chi))[0])
+        raise RecordError(f"{path}: the angle is missing or NaN in {int(np.sum(~np.isfinite(chi)))}"
+                          f" row(s), first at data row {i + 1}; drop them or load with --fill "
+                          "to interpolate short gaps")
+    return RollRecord(t, chi, u, meta, check_units)
 
 
 def _sniff_delimiter(header_line: str) -> str:

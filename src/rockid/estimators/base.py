@@ -150,6 +150,8 @@ class Identification:
         if lco is not None:
             lines.append(f"limit cycle (harmonic balance): amplitude {lco.amplitude:.5g} rad, "
                          f"omega {lco.omega:.5g} rad/s")
+        for note in self.diagnostics.get("checks", {}).get("notes", []):
+            lines.append(f"note: {note}")
         for w in self.warnings:
             lines.append(f"WARNING: {w}")
         lines.append("=" * width)
@@ -164,6 +166,8 @@ class Estimator(ABC):
     """Base of every estimator. Subclasses implement ``_fit``."""
 
     name: ClassVar[str] = ""
+    #: whether the method needs uniform sampling (uneven records are resampled)
+    needs_uniform: ClassVar[bool] = True
     #: whether the estimator builds a linear-in-the-parameters regression that
     #: stepwise selection can work on (see ``regression``)
     supports_regression: ClassVar[bool] = False
@@ -199,11 +203,19 @@ class Estimator(ABC):
     def fit(self, record: RollRecord) -> Estimator:
         if not isinstance(record, RollRecord):
             raise InputError("fit() takes a RollRecord (rockid.load_record or rockid.simulate)")
+        from ..checks import prepare
+
         terms = parse_terms(self.terms)
         self._preload()  # library imports are not the method's runtime
         start = time.perf_counter()
+        record, report = prepare(record, needs_uniform=self.needs_uniform,
+                                 free=not any(t.is_input for t in terms))
         result = self._fit(record, terms)
         result.runtime_s = time.perf_counter() - start
+        if report.notes or report.warnings:
+            result.diagnostics["checks"] = {"notes": report.notes, "warnings": report.warnings}
+        result.warnings = report.warnings + result.warnings
+        result.trusted = result.trusted and report.trusted
         self.result_ = result
         return self
 

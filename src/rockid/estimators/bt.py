@@ -89,6 +89,7 @@ class BTEstimator(Estimator):
 
     name = "bt"
     supports_regression = True
+    needs_uniform = False  # extrema and splines work on the samples as they are
 
     def __init__(self, terms: str | tuple[Term, ...] = "chi,chidot,chidot*|chi|",
                  regressors: str = "harmonic", solver: str = "auto",
@@ -228,7 +229,8 @@ class BTEstimator(Estimator):
         if self.regressors == "harmonic" and dead:
             raise IdentifiabilityError(
                 f"bt: {', '.join(dead)} ha{'s' if len(dead) == 1 else 've'} no first harmonic, "
-                "so the harmonic B–T fit cannot see them; drop them or use ee/oe")
+                f"so the harmonic B–T fit cannot see {'it' if len(dead) == 1 else 'them'}; "
+                "drop them or use ftr, ee or oe")
         fits = {}
         for kind, X in (("harmonic", X_h), ("literal", X_l)):
             coef, *_ = np.linalg.lstsq(X, F, rcond=None)

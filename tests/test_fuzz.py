@@ -1,0 +1,84 @@
+"""Property-based tests: random models, noise, sampling and malformed CSV never crash rockid.
+
+Every outcome is either a result with finite numbers or one of rockid's own errors
+(a one-line message); nothing else may escape. Examples are bounded for CI.
+"""
+
+import contextlib
+import math
+import warnings
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import rockid
+from rockid.errors import RockidError
+
+warnings.filterwarnings("ignore")
+
+FAST = settings(max_examples=25, deadline=None,
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+
+
+def _finite(res):
+    assert np.all(np.isfinite(res.coefficients))
+    if res.std_errors is not None:
+        assert np.all(np.isfinite(res.std_errors))
+    d = res.to_dict()  # serialisable, NaN-free
+    assert all(math.isfinite(v) for v in d["coefficients"].values())
+
+
+@FAST
+@given(d1=st.floats(-60, -5), d2=st.floats(0.05, 1.5), d3=st.floats(-6, -0.5),
+       noise=st.sampled_from([0.0, 0.002, 0.02]), dt=st.sampled_from([0.005, 0.01, 0.02]),
+       x0=st.floats(0.02, 1.2), method=st.sampled_from(["bt", "ftr", "ee", "oe", "sindy"]),
+       seed=st.integers(0, 1000))
+def test_random_wing_rock_models(d1, d2, d3, noise, dt, x0, method, seed):
+    model = rockid.RollModel("chi,chidot,chidot*|chi|", [d1, d2, d3])
+    rec = model.simulate(t_end=20, dt=dt, x0=x0, noise_std=noise, seed=seed)
+    try:
+        res = rockid.identify(rec, method)
+    except RockidError as exc:
+        assert str(exc) and "\n" not in str(exc)
+        return
+    _finite(res)
+
+
+@FAST
+@given(n=st.integers(2, 400), kind=st.sampled_from(["noise", "const", "ramp", "spike"]),
+       method=st.sampled_from(["bt", "ftr", "ee", "oe", "sindy"]), seed=st.integers(0, 99))
+def test_records_that_are_not_wing_rock(n, kind, method, seed):
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(rng.uniform(0.005, 0.02, n))
+    x = {"noise": rng.normal(0, 0.1, n), "const": np.full(n, 0.3),
+         "ramp": np.linspace(-1, 1, n), "spike": np.where(np.arange(n) == n // 2, 1.0, 0.0)}[kind]
+    try:
+        res = rockid.identify(rockid.RollRecord(t, x), method)
+    except RockidError as exc:
+        assert str(exc) and "\n" not in str(exc)
+        return
+    _finite(res)
+
+
+@FAST
+@given(text=st.text(alphabet=st.sampled_from(list("tchiu,;\t .-e0123456789nNaA\n#x")),
+                    max_size=400))
+def test_malformed_csv(tmp_path_factory, text):
+    path = tmp_path_factory.mktemp("csv") / "r.csv"
+    path.write_text(text)
+    try:
+        rec = rockid.load_record(path)
+    except RockidError as exc:
+        assert str(exc) and "\n" not in str(exc)
+        return
+    assert np.all(np.isfinite(rec.t)) and np.all(np.diff(rec.t) > 0)
+
+
+@FAST
+@given(data=st.binary(max_size=300))
+def test_binary_garbage(tmp_path_factory, data):
+    path = tmp_path_factory.mktemp("bin") / "r.csv"
+    path.write_bytes(data)
+    with contextlib.suppress(RockidError):
+        rockid.load_record(path)

@@ -1,0 +1,122 @@
+"""Bad records get a clear one-line error or a warning; real-world records still work."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from tests.conftest import TRUTH
+
+import rockid
+from rockid.errors import RecordError
+
+
+def _csv(path, header, rows):
+    path.write_text(header + "\n" + "\n".join(",".join(f"{v:.12g}" if isinstance(v, float)
+                                                        else str(v) for v in r) for r in rows))
+    return path
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "rockid.cli", *args], capture_output=True,
+                          text=True)
+
+
+def test_degrees_trim_ms_and_dropped_samples_give_the_clean_answer(tmp_path, delta80):
+    rng = np.random.default_rng(0)
+    keep = np.sort(rng.choice(delta80.n, size=int(0.99 * delta80.n), replace=False))
+    keep[0], keep[-1] = 0, delta80.n - 1
+    t_ms = 1000 * delta80.t[keep]
+    deg = np.rad2deg(delta80.chi[keep] - 0.24)
+    path = _csv(tmp_path / "tunnel.csv", "time_ms;roll_deg".replace(";", ","),
+                zip(t_ms.tolist(), deg.tolist()))
+    rec = rockid.load_record(path, time_col="time_ms", angle_col="roll_deg", degrees=True,
+                             time_unit="ms")
+    assert not rec.is_uniform
+    for method in ("ftr", "oe", "bt"):
+        clean = rockid.identify(delta80, method).coefficients
+        res = rockid.identify(rec, method)
+        assert res.trim == pytest.approx(-0.24, abs=1e-3)
+        assert np.all(np.abs(res.coefficients / clean - 1) < 0.01), method
+        if method != "bt":
+            assert "resampled" in res.diagnostics["checks"]["notes"][0]
+
+
+def test_nan_rows_refused_or_filled(tmp_path, delta80):
+    rows = [[t, c] for t, c in zip(delta80.t.tolist(), delta80.chi.tolist())]
+    rows[500][1] = "nan"
+    rows[501][1] = ""
+    path = _csv(tmp_path / "nan.csv", "t,chi", rows)
+    with pytest.raises(RecordError, match="missing or NaN.*--fill"):
+        rockid.load_record(path)
+    rec = rockid.load_record(path, fill=True)
+    assert rec.metadata["filled"] == 2
+    res = rockid.identify(rec, "ftr")
+    assert np.all(np.abs(res.coefficients / TRUTH - 1) < 1e-3)
+
+
+def test_long_gap_refused(delta80):
+    keep = np.ones(delta80.n, dtype=bool)
+    keep[1000:1100] = False
+    rec = rockid.RollRecord(delta80.t[keep], delta80.chi[keep])
+    with pytest.raises(RecordError, match="gap of .* missing samples.*cut the record"):
+        rockid.identify(rec, "ftr")
+
+
+def test_saturation_refused(delta80):
+    clipped = delta80.copy(chi=np.clip(delta80.chi, -0.45, 0.45))
+    with pytest.raises(RecordError, match="saturated"):
+        rockid.identify(clipped, "ftr")
+
+
+def test_quantised_record_is_not_called_saturated(delta80):
+    q = delta80.copy(chi=np.round(delta80.chi / 0.005) * 0.005)
+    res = rockid.identify(q, "ftr")
+    assert np.all(np.abs(res.coefficients / TRUTH - 1) < 0.05)
+
+
+def test_too_few_cycles_and_no_oscillation(delta80):
+    with pytest.raises(RecordError, match="only .* oscillation cycles"):
+        rockid.identify(delta80.window(0, 0.5), "ftr")
+    t = np.arange(0, 20, 0.01)
+    with pytest.raises(RecordError, match="does not oscillate"):
+        rockid.identify(rockid.RollRecord(t, 0.2 * np.exp(-0.3 * t)), "oe")
+
+
+def test_drifting_mean_is_a_warning_and_exit_1(tmp_path, delta80):
+    drifting = delta80.copy(chi=delta80.chi + 0.1 * delta80.t / delta80.t[-1])
+    res = rockid.identify(drifting, "ftr")
+    assert not res.trusted and "drifts" in res.warnings[0]
+    path = tmp_path / "drift.csv"
+    drifting.to_csv(path)
+    out = run("identify", str(path), "--method", "ftr")
+    assert out.returncode == 1 and "drifts" in out.stderr
+
+
+@pytest.mark.parametrize("args,content,message", [
+    ([], "t,chi\n0,0.1\n0.01,x\n", "not a number"),
+    ([], "time,roll\n0,0.1\n", "column 't' not found"),
+    (["--degrees"], "t,chi\n" + "\n".join(f"{i * 0.01},{30 * np.sin(i * 0.05)}"
+                                          for i in range(3000)), None),
+    ([], "t,chi\n" + "\n".join(f"{i * 0.01},{30 * np.sin(i * 0.05)}" for i in range(3000)),
+     "looks like degrees"),
+    ([], "t,chi\n0,0.1\n0,0.2\n0.02,0.3\n", "repeated time stamp"),
+    ([], "t,chi\n0,0.1\n0.02,0.2\n0.01,0.3\n", "not increasing"),
+    ([], "", "empty"),
+])
+def test_cli_bad_inputs_one_line(tmp_path, args, content, message):
+    path = tmp_path / "r.csv"
+    path.write_text(content)
+    out = run("identify", str(path), "--method", "ftr", *args)
+    if message is None:
+        assert out.returncode == 0, out.stderr
+        return
+    assert out.returncode == 2
+    assert message in out.stderr and out.stderr.count("\n") == 1
+    assert "Traceback" not in out.stderr
+
+
+def test_sample_index_column_with_dt(tmp_path, delta80):
+    path = _csv(tmp_path / "idx.csv", "n,chi", zip(range(delta80.n), delta80.chi.tolist()))
+    rec = rockid.load_record(path, time_col="n", dt=0.01)
+    assert rec.t[-1] == pytest.approx(30.0)
