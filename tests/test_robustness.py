@@ -120,3 +120,23 @@ def test_sample_index_column_with_dt(tmp_path, delta80):
     path = _csv(tmp_path / "idx.csv", "n,chi", zip(range(delta80.n), delta80.chi.tolist()))
     rec = rockid.load_record(path, time_col="n", dt=0.01)
     assert rec.t[-1] == pytest.approx(30.0)
+
+
+def test_bt_warns_when_the_envelope_is_not_smooth(delta80):
+    rng = np.random.default_rng(0)
+    # a second mode close in frequency makes the envelope beat from cycle to cycle
+    beating = delta80.chi + 0.08 * np.sin(7.9 * delta80.t) + rng.normal(0, 0.005, delta80.n)
+    res = rockid.identify(delta80.copy(chi=beating), "bt")
+    assert not res.trusted and any("misses the measured envelope" in w for w in res.warnings)
+    for sigma in (0.0, 0.005, 0.05):
+        calm = rockid.identify(delta80.copy(chi=delta80.chi + rng.normal(0, sigma, delta80.n)),
+                               "bt")
+        assert calm.trusted, calm.warnings
+    assert rockid.identify(rockid.simulate("delta80", x0=1.0), "bt").trusted
+
+
+def test_ee_warns_when_its_derivative_is_noise(delta80):
+    noisy = delta80.copy(chi=delta80.chi + np.random.default_rng(0).normal(0, 0.05, delta80.n))
+    res = rockid.identify(noisy, "ee")
+    assert not res.trusted and "second derivative" in res.warnings[0]
+    assert rockid.identify(delta80, "ee").trusted

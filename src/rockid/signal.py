@@ -85,10 +85,15 @@ def _refine(t: np.ndarray, x: np.ndarray, idx: np.ndarray, hw: int,
     tau = t[win] - t[idx][:, None]
     scale = np.maximum(np.abs(tau[:, :1]), np.abs(tau[:, -1:]))
     s = tau / scale
-    vander = s[:, :, None] ** np.arange(degree + 1)
-    gram = np.einsum("kmi,kmj->kij", vander, vander)
-    rhs = np.einsum("kmi,km->ki", vander, x[win])
-    c = np.linalg.solve(gram, rhs[:, :, None])[:, :, 0]
+    if np.ptp(s) == 0 or np.max(np.abs(s - s[:1])) < 1e-9:
+        # uniform sampling: one pseudo-inverse serves every window
+        pinv = np.linalg.pinv(s[0][:, None] ** np.arange(degree + 1))
+        c = x[win] @ pinv.T
+    else:
+        vander = s[:, :, None] ** np.arange(degree + 1)
+        gram = np.einsum("kmi,kmj->kij", vander, vander)
+        rhs = np.einsum("kmi,km->ki", vander, x[win])
+        c = np.linalg.solve(gram, rhs[:, :, None])[:, :, 0]
     powers = np.arange(degree + 1)
     dc = c[:, 1:] * powers[1:]
     ddc = dc[:, 1:] * powers[1:-1]

@@ -261,6 +261,14 @@ class BTEstimator(Estimator):
             "harmonic": {k: v for k, v in fits["harmonic"].items() if not k.startswith("_")},
             "literal": {k: v for k, v in fits["literal"].items() if not k.startswith("_")},
         })
+        misfit, allowed = _envelope_misfit(terms, chosen["_coef"], tr)
+        diag["envelope_misfit"] = misfit
+        if misfit > allowed:
+            trusted = False
+            warnings.append(f"bt: the identified model's averaged amplitude law misses the "
+                            f"measured envelope by {misfit:.3g} rad rms (allowed {allowed:.2g}): "
+                            "the envelope is not that of one mode with amplitude-dependent "
+                            "damping (beating, a second mode, unsteady forcing)")
         if spread > 0.3:
             warnings.append(f"bt: the frequency varies by {100 * spread:.0f}% over the record; "
                             "the averaging assumes a near-constant frequency")
@@ -292,6 +300,42 @@ def _coef_on(c: Any, t: np.ndarray, t_all: np.ndarray) -> np.ndarray:
     if arr.shape != t_all.shape:
         raise InputError(f"bt: a C1/C2 array needs one value per sample ({t_all.size})")
     return np.interp(t, t_all, arr)
+
+
+def _envelope_misfit(terms: tuple[Term, ...], coef: np.ndarray,
+                     tr: dict[str, Any]) -> tuple[float, float]:
+    """(rms misfit, allowance): the averaged law adot = a c(a) / 2 against the extrema.
+
+    c(a) is the identified model's equivalent damping (first harmonic at the
+    mean frequency); the law is integrated by RK4 from extremum to extremum,
+    starting at the first one. The allowance is 3 noise standard deviations
+    of an extremum value, or 2 % of the amplitude range, whichever is larger.
+    """
+    ext = tr["envelope"].extrema
+    mags = np.abs(ext.x)
+    omega = float(np.mean(tr["omega"]))
+    lo, hi = 0.5 * float(mags.min()), 1.5 * float(mags.max())
+    grid = np.linspace(lo, hi, 96)
+    damp = np.zeros_like(grid)
+    for term, c in zip(terms, coef):
+        damp += c * term.harmonic(grid, omega)[1]
+
+    def rate(a: float) -> float:
+        return 0.5 * a * float(np.interp(a, grid, damp))
+
+    pred = np.empty(ext.n)
+    a = float(tr["envelope"].A(ext.t[0]))
+    pred[0] = a
+    for i in range(1, ext.n):
+        h = float(ext.t[i] - ext.t[i - 1])
+        k1 = rate(a)
+        k2 = rate(a + 0.5 * h * k1)
+        k3 = rate(a + 0.5 * h * k2)
+        k4 = rate(a + h * k3)
+        a = min(max(a + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), lo), hi)
+        pred[i] = a
+    misfit = float(np.sqrt(np.mean((pred - mags) ** 2)))
+    return misfit, max(3 * ext.value_std, 0.02 * float(np.ptp(mags)), 1e-9)
 
 
 def _condition(X: np.ndarray) -> float:

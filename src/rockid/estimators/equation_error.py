@@ -81,10 +81,42 @@ class EquationError(Estimator):
         if self.covariance not in ("coloured", "white"):
             raise InputError("ee: covariance must be 'coloured' or 'white'")
         X, y, info = self.regression(record, terms)
-        return regression_result(self.name, terms, X, y, self.covariance,
-                                 trim=info["trim"],
-                                 diagnostics={"differentiation": info["differentiation"],
-                                              "trim_se": info["trim_se"]})
+        res = regression_result(self.name, terms, X, y, self.covariance, trim=info["trim"],
+                                diagnostics={"differentiation": info["differentiation"],
+                                             "trim_se": info["trim_se"]})
+        ratio = _derivative_noise_ratio(record, info["differentiation"], y)
+        res.diagnostics["chiddot_noise_over_signal"] = ratio
+        if ratio > 0.2:
+            res.warnings.append(f"ee: noise in the second derivative is {100 * ratio:.0f}% of "
+                                "its rms; equation error is biased by noise in its regressors "
+                                "(use ftr or oe)")
+            if ratio > 0.75:  # noise near the size of the signal: biased beyond use
+                res.trusted = False
+        return res
+
+
+def _derivative_noise_ratio(record: RollRecord, dinfo: dict[str, Any], y: np.ndarray) -> float:
+    """White noise on chi passed through the chi'' filter, over the rms of chi''."""
+    from ..signal import noise_std
+
+    sigma = dinfo.get("noise_std_est")
+    if sigma is None:
+        sigma = noise_std(record.chi)
+    dt = record.dt
+    method = dinfo.get("chosen", dinfo.get("method"))
+    if method == "cd2":
+        gain = np.sqrt(6.0) / dt**2
+    elif method == "cd4":
+        gain = np.sqrt(1 + 256 + 900 + 256 + 1) / (12 * dt**2)
+    elif method == "savgol":
+        from scipy.signal import savgol_coeffs
+
+        c = savgol_coeffs(dinfo["window"], dinfo["order"], deriv=2, delta=dt, use="dot")
+        gain = float(np.sqrt(np.sum(c**2)))
+    else:
+        return 0.0  # the spline's effective filter is not known in closed form
+    rms = float(np.sqrt(np.mean(y**2)))
+    return float(sigma * gain / rms) if rms > 0 else 0.0
 
 
 def regression_result(method: str, terms: tuple[Term, ...], X: np.ndarray, y: np.ndarray,

@@ -104,9 +104,9 @@ class FourierRegression(Estimator):
             raise RecordError(f"ftr needs a longer record ({n} samples)")
         dt = record.dt
         T = (n - 1) * dt
-        trim, _ = resolve_trim(record.t, record.chi, self.trim)
+        omega0, share = dominant_omega(record.t, record.chi)
+        trim, _ = resolve_trim(record.t, record.chi, self.trim, omega0)
         x = record.chi - trim
-        omega0, share = dominant_omega(record.t, x)
         if share < 0.2 or not omega0 > 0:
             raise RecordError("the record does not oscillate: no dominant frequency; ftr "
                               "needs an oscillation to place its bands")
