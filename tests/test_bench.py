@@ -97,3 +97,20 @@ def test_bad_case_file(tmp_path):
     path.write_text("[cases.x]\nterms = [\"chi\", \"foo\"]\ncoefficients = [1, 2]\n")
     with pytest.raises(InputError, match="unknown term 'foo'"):
         load_cases(path)
+
+
+def test_measured_records_scored_for_fit(tmp_path):
+    import rockid
+
+    rec = rockid.simulate("delta80", noise_std=0.01, seed=5)
+    path = tmp_path / "run.csv"
+    rec.to_csv(path)
+    res = run_bench(quick=True, methods=["ftr", "oe"], noise=[0.01], seeds=1, jobs=1,
+                    quiet=True, out=tmp_path / "r", records=[str(path)])
+    rows = {r["method"]: r for r in res["records"]}
+    # a good model from the true structure: the response misses the record by the noise only
+    for method in ("ftr", "oe"):
+        assert not rows[method]["failed"]
+        assert rows[method]["nrmse"] < 0.05
+    assert "Measured records" in (tmp_path / "r" / "summary.md").read_text()
+    assert (tmp_path / "r" / "records.csv").exists()

@@ -31,8 +31,14 @@ def run_bench(*, quick: bool = False, cases: list[str] | None = None,
               methods: list[str] | None = None, noise: list[float] | None = None,
               seeds: int | None = None, jobs: int | None = None, scheduler: str | None = None,
               out: str | Path = "reports/bench", quiet: bool = False,
+              records: list[str] | None = None, terms: str = "chi,chidot,chidot*|chi|",
               command: str = "rockid bench") -> dict[str, Any]:
-    """Run (or resume) the grid and write the report; returns the run's summary."""
+    """Run (or resume) the grid and write the report; returns the run's summary.
+
+    ``records``: the user's own measured CSV records, scored for fit only (no
+    truth): each method's identified model, started from its least-squares
+    initial state, against the record (NRMSE, Theil), with ``terms``.
+    """
     from ..errors import InputError
     from ..estimators import available
     from ..report.bench_report import write_report
@@ -75,6 +81,21 @@ def run_bench(*, quick: bool = False, cases: list[str] | None = None,
             "methods": methods, "seeds": seeds, "cases": [c.name for c in case_objs],
             "variants": [v.name for v in variants],
             "case_objects": {c.name: c for c in case_objs}}
+    rec_rows = _score_records(records or [], methods, terms)
+    meta["records"] = rec_rows
     files = write_report(out, df, agg, meta)
     meta.pop("case_objects")
-    return {"meta": meta, "aggregates": agg, "trials": df, "files": files}
+    return {"meta": meta, "aggregates": agg, "trials": df, "files": files,
+            "records": rec_rows}
+
+
+def _score_records(paths: list[str], methods: list[str], terms: str) -> list[dict[str, Any]]:
+    from ..records import load_record
+    from .scores import score_record
+
+    rows = []
+    for path in paths:
+        rec = load_record(path)
+        for method in methods:
+            rows.append(score_record(rec, Path(path).name, method, terms))
+    return rows

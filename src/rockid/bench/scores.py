@@ -23,7 +23,7 @@ from ..errors import ConvergenceError, RockidError
 from ..model import RollModel
 from ..terms import parse_terms
 
-__all__ = ["score_trial", "aggregate", "response_fit"]
+__all__ = ["score_trial", "score_record", "aggregate", "response_fit", "fit_initial_state"]
 
 
 def response_fit(model: RollModel, record_t: np.ndarray, reference: np.ndarray,
@@ -45,6 +45,59 @@ def response_fit(model: RollModel, record_t: np.ndarray, reference: np.ndarray,
     theil = float(np.sqrt(np.mean(err**2)) /
                   (np.sqrt(np.mean(sim**2)) + np.sqrt(np.mean(ref**2))))
     return nrmse, theil
+
+
+def fit_initial_state(model: RollModel, t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """The (x0, v0) whose response best matches y (least squares on the sensitivities)."""
+    from scipy.optimize import least_squares
+
+    from .. import _kernels
+
+    dt = float(np.median(np.diff(t)))
+    nsub = max(1, int(math.ceil(dt / 0.005)))
+    E = _kernels.exponents(model.terms)
+    c = model.coefficients.astype(float)
+    nt = c.size
+    m = min(11, y.size)
+    x0 = float(y[0] - model.trim)
+    v0 = float(np.polyfit(t[:m] - t[0], y[:m], 2)[1])
+
+    def sim(th):
+        return _kernels.simulate_sens(c, E, float(th[0]), float(th[1]), dt, y.size,
+                                      np.zeros(y.size), nsub)
+
+    def fun(th):
+        xs, _ = sim(th)
+        r = xs + model.trim - y
+        return np.where(np.isfinite(r), r, 1e3)
+
+    def jac(th):
+        _, S = sim(th)
+        return np.where(np.isfinite(S[:, nt:]), S[:, nt:], 0.0)
+
+    sol = least_squares(fun, [x0, v0], jac=jac, method="lm", max_nfev=50)
+    return float(sol.x[0]), float(sol.x[1])
+
+
+def score_record(record, name: str, method: str, terms: str) -> dict[str, Any]:
+    """Fit-only scores of one measured record (no truth): NRMSE, Theil, runtime, trust."""
+    from .. import identify
+
+    row: dict[str, Any] = {"record": name, "method": method, "failed": False, "failure": ""}
+    try:
+        res = identify(record, method, terms=terms)
+    except RockidError as exc:
+        row.update(failed=True, failure=str(exc)[:300])
+        return row
+    x0, v0 = fit_initial_state(res.model, record.t, record.chi)
+    nrmse, theil = response_fit(res.model, record.t, record.chi, x0, v0)
+    lc = res.lco
+    row.update(runtime_s=res.runtime_s, nrmse=nrmse, theil=theil, trusted=res.trusted,
+               warnings="; ".join(res.warnings)[:300],
+               lco_amplitude=None if lc is None else lc.amplitude,
+               lco_omega=None if lc is None else lc.omega,
+               **{f"coef {n}": float(c) for n, c in zip(res.names, res.coefficients)})
+    return row
 
 
 def score_trial(trial, record, clean, truth_lc: dict[str, float] | None,

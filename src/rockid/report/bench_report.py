@@ -83,6 +83,24 @@ def write_report(out: Path, trials, agg, meta: dict[str, Any]) -> list[Path]:
         figs = _figures(out, case, ga, trials[trials["case"] == case], meta)
         files += figs
         md += ["Figures: " + ", ".join(f"`{f.name}`" for f in figs), ""]
+    rec_rows = meta.get("records") or []
+    if rec_rows:
+        import pandas as pd
+
+        md += ["## Measured records (no truth: fit of the simulated response only)", "",
+               "| record | method | NRMSE | Theil U | LCO amplitude (rad) | ms | trusted |",
+               "|---|---|---|---|---|---|---|"]
+        for r in rec_rows:
+            if r["failed"]:
+                md.append(f"| {r['record']} | {r['method']} | failed: {r['failure'][:80]} "
+                          "| | | | |")
+                continue
+            md.append(f"| {r['record']} | {r['method']} | {_f(r['nrmse'])} | {_f(r['theil'])} "
+                      f"| {_f(r['lco_amplitude'] if r['lco_amplitude'] is not None else math.nan)}"
+                      f" | {1e3 * r['runtime_s']:.1f} | {r['trusted']} |")
+        md.append("")
+        pd.DataFrame(rec_rows).to_csv(out / "records.csv", index=False)
+        files.append(out / "records.csv")
     failures = trials[trials["failed"]]
     if not failures.empty:
         md += ["## Failures", "", "| variant | method | count | first reason |",
