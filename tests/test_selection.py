@@ -36,8 +36,9 @@ def test_ftr_selection_19_of_20_at_0p01(delta80):
     assert hits >= 19
 
 
-def test_bt_selection_at_0p001(delta80):
-    hits = sum(set(select(_noisy(delta80, 0.001, s), "bt").selected_terms) == TRUTH
+@pytest.mark.parametrize("sigma", [0.001, 0.005, 0.01])
+def test_bt_selection_19_of_20(delta80, sigma):
+    hits = sum(set(select(_noisy(delta80, sigma, s), "bt").selected_terms) == TRUTH
                for s in range(20))
     assert hits >= 19
 

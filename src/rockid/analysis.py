@@ -230,14 +230,13 @@ def second_mode(record: RollRecord, model: RollModel, x0: float | None = None,
     Reports the RMS before and after, and the mode's frequency and damping.
     """
     from . import identify
+    from .signal import initial_rate
 
     y = record.chi
-    m = min(11, record.n)
-    tt = record.t[:m] - record.t[0]
     if x0 is None:
         x0 = float(y[0] - model.trim)
     if v0 is None:
-        v0 = float(np.polyfit(tt, y[:m], 2)[1])
+        v0 = initial_rate(record.t, y)
     pred = model.simulate(t=record.t - record.t[0], x0=x0, v0=v0).chi
     resid = y - pred
     rms0 = float(np.sqrt(np.mean(resid**2)))

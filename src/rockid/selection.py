@@ -67,11 +67,12 @@ class Selection:
     set_aside: list[dict[str, Any]]
     pse: float
     degree_table: list[dict[str, Any]] | None = None
+    n_effective: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {"method": self.method, "candidates": self.candidates,
                 "selected_terms": self.selected_terms, "coefficients": self.coefficients,
-                "pse": self.pse, "set_aside": self.set_aside,
+                "pse": self.pse, "n_effective": self.n_effective, "set_aside": self.set_aside,
                 "steps": [s.to_dict() for s in self.steps],
                 "degree_table": self.degree_table}
 
@@ -83,7 +84,8 @@ class Selection:
             f = "" if s.f_value is None else f"{s.f_value:11.4g}"
             lines.append(f"{i:>4}  {s.action:<7} {s.term or '':<16} {f:>11} {s.r2:10.6f} "
                          f"{s.pse:12.5g} {s.press:12.5g}  {', '.join(s.terms)}")
-        lines.append(f"selected (min PSE): {', '.join(self.selected_terms)}")
+        lines.append(f"selected: {', '.join(self.selected_terms)}  (PSE penalty over "
+                     f"N_eff = {self.n_effective:.0f} independent samples)")
         for item in self.set_aside:
             lines.append(f"set aside: {item['term']} ({item['reason']})")
         return "\n".join(lines)
@@ -141,7 +143,8 @@ def _fit(X: np.ndarray, y: np.ndarray, cols: list[int], coloured: bool = False) 
 
 def stepwise(X: np.ndarray, y: np.ndarray, names: list[str], *, f_in: float = 4.0,
              f_out: float = 4.0, min_share: float = 0.005, force: list[str] | str = "linear",
-             sigma2_max: float | None = None, coloured: bool = True, max_steps: int = 100,
+             sigma2_max: float | None = None, coloured: bool = True,
+             n_effective: float | str | None = "auto", max_steps: int = 100,
              collinear: float = 0.999, method: str = "regression") -> Selection:
     """Stepwise regression of y on the columns of X named ``names``.
 
@@ -160,6 +163,12 @@ def stepwise(X: np.ndarray, y: np.ndarray, names: list[str], *, f_in: float = 4.
     (Morelli & Klein) parameter variance; the residuals of both regressions
     are strongly correlated (derivative filters, envelope splines), and
     white-noise F values would call every small term significant.
+    ``n_effective``: the N of the PSE penalty. ``"auto"`` counts independent
+    samples from the residual autocorrelation of the model with every usable
+    candidate, N / (1 + 2 sum of the positive autocorrelations): the B–T's
+    F(t) is interpolated from a few dozen extrema, a filtered derivative
+    spans a window, and charging a term only sigma2_max / N_samples lets
+    spurious terms in. None uses the number of samples.
     """
     X = np.asarray(X, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -180,6 +189,12 @@ def stepwise(X: np.ndarray, y: np.ndarray, names: list[str], *, f_in: float = 4.
         base = _fit(X, y, forced)
         sigma2_max = base["rss"] / n if forced else float(np.mean((y - y.mean()) ** 2))
     tss = float(y @ y)  # no intercept unless the constant term is a candidate
+    if n_effective == "auto":
+        n_pen = _effective_samples(X, y, usable)
+    elif n_effective is None:
+        n_pen = float(n)
+    else:
+        n_pen = float(n_effective)
 
     def shares(cols: list[int], coef: np.ndarray) -> np.ndarray:
         if not cols:
@@ -200,7 +215,7 @@ def stepwise(X: np.ndarray, y: np.ndarray, names: list[str], *, f_in: float = 4.
         remove = {names[j]: float(t) for j, t in zip(cols, fit["t2"])}
         step = Step(action, term, [names[j] for j in cols], fval,
                     1 - fit["rss"] / tss if tss > 0 else 0.0, mse,
-                    mse + sigma2_max * len(cols) / n, fit["press"], enter, remove)
+                    mse + sigma2_max * len(cols) / n_pen, fit["press"], enter, remove)
         step.share = dict(zip(step.terms, shares(cols, fit["coef"]).tolist()))  # type: ignore[attr-defined]
         return step
 
@@ -218,7 +233,7 @@ def stepwise(X: np.ndarray, y: np.ndarray, names: list[str], *, f_in: float = 4.
             if tuple(sorted(trial)) in visited:
                 continue
             fit = _fit(X, y, trial)
-            pse = fit["rss"] / n + sigma2_max * len(trial) / n
+            pse = fit["rss"] / n + sigma2_max * len(trial) / n_pen
             if pse >= last.pse or shares(trial, fit["coef"])[-1] < min_share:
                 continue
             entered = name
@@ -242,9 +257,28 @@ def stepwise(X: np.ndarray, y: np.ndarray, names: list[str], *, f_in: float = 4.
     final = steps[-1]
     chosen = [names.index(t) for t in final.terms]
     fit = _fit(X, y, chosen)
-    return Selection(method, list(names), final.terms,
-                     {names[j]: float(c) for j, c in zip(chosen, fit["coef"])}, steps, aside,
-                     final.pse)
+    sel = Selection(method, list(names), final.terms,
+                    {names[j]: float(c) for j, c in zip(chosen, fit["coef"])}, steps, aside,
+                    final.pse)
+    sel.n_effective = n_pen
+    return sel
+
+
+def _effective_samples(X: np.ndarray, y: np.ndarray, usable: list[int]) -> float:
+    """N / (1 + 2 sum of the leading positive residual autocorrelations)."""
+    fit = _fit(X, y, usable)
+    r = y - X[:, usable] @ fit["coef"] if usable else y.copy()
+    r = r - r.mean()
+    n = r.size
+    if n < 4 or not np.any(r):
+        return float(n)
+    fr = np.fft.rfft(r, 2 * n)
+    ac = np.fft.irfft(fr * np.conj(fr))[:n]
+    ac = ac / ac[0]
+    stop = np.flatnonzero(ac[1:] <= 0)
+    k = int(stop[0]) + 1 if stop.size else n
+    tau = 1.0 + 2.0 * float(np.sum(ac[1:k]))
+    return float(n / max(tau, 1.0))
 
 
 def _estimator_for(method: str, **settings: Any):

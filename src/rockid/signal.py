@@ -16,13 +16,20 @@ import numpy as np
 
 from .errors import InputError, RecordError
 
-__all__ = ["noise_std", "dominant_omega", "find_extrema", "Extrema", "Envelope", "envelope",
+__all__ = ["initial_rate", "noise_std", "dominant_omega", "find_extrema", "Extrema", "Envelope",
+           "envelope",
            "estimate_trim", "significant_trim", "resolve_trim"]
 
 # 8th differences: the noise gain is sqrt(C(16, 8)); a smooth oscillation
 # sampled 40+ times a period contributes (omega dt)^8 * A, far below any noise.
 _DIFF_ORDER = 8
 _DIFF_GAIN = math.sqrt(math.comb(2 * _DIFF_ORDER, _DIFF_ORDER))
+
+
+def initial_rate(t: np.ndarray, x: np.ndarray, m: int = 11) -> float:
+    """dx/dt at the first sample from a quadratic through the first ``m`` (noise-tolerant)."""
+    m = min(m, x.size)
+    return float(np.polyfit(t[:m] - t[0], x[:m], 2)[1])
 
 
 def noise_std(x: np.ndarray) -> float:

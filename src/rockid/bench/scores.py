@@ -58,9 +58,10 @@ def fit_initial_state(model: RollModel, t: np.ndarray, y: np.ndarray) -> tuple[f
     E = _kernels.exponents(model.terms)
     c = model.coefficients.astype(float)
     nt = c.size
-    m = min(11, y.size)
+    from ..signal import initial_rate
+
     x0 = float(y[0] - model.trim)
-    v0 = float(np.polyfit(t[:m] - t[0], y[:m], 2)[1])
+    v0 = initial_rate(t, y)
 
     def sim(th):
         return _kernels.simulate_sens(c, E, float(th[0]), float(th[1]), dt, y.size,

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..errors import ConvergenceError, InputError, RecordError
 from ..records import RollRecord
-from ..signal import noise_std, resolve_trim
+from ..signal import initial_rate, noise_std, resolve_trim
 from ..terms import Term
 from ..uncertainty import coloured_covariance
 from .base import Estimator, Identification
@@ -110,7 +110,7 @@ class OutputError(Estimator):
         if hasattr(starter, "trim") and not has_const:
             starter.set_params(trim=trim)
         first = starter.fit(record).result_
-        theta = np.concatenate((first.coefficients, [y[0], _initial_rate(y, dt)]))
+        theta = np.concatenate((first.coefficients, [y[0], initial_rate(record.t, y)]))
 
         lower = np.full(nt + 2, -np.inf)
         upper = np.full(nt + 2, np.inf)
@@ -231,11 +231,3 @@ class OutputError(Estimator):
                               bse_kind="Cramér–Rao from the output sensitivities"
                               + (", coloured-residual corrected" if covariance == "coloured"
                                  else ""))
-
-
-def _initial_rate(y: np.ndarray, dt: float) -> float:
-    """chidot(0) from a quadratic fit to the first ~10 samples (noise-tolerant)."""
-    m = min(11, y.size)
-    tt = np.arange(m) * dt
-    c = np.polyfit(tt, y[:m], 2)
-    return float(c[1])
