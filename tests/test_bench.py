@@ -114,3 +114,15 @@ def test_measured_records_scored_for_fit(tmp_path):
         assert rows[method]["nrmse"] < 0.05
     assert "Measured records" in (tmp_path / "r" / "summary.md").read_text()
     assert (tmp_path / "r" / "records.csv").exists()
+
+
+def test_store_from_other_code_is_set_aside(tmp_path):
+    out = tmp_path / "s"
+    run_bench(quick=True, out=out, jobs=1, **SMALL)
+    side = out / "trials.meta.json"
+    side.write_text('{"fingerprint": "0000000000000000"}')  # as if another version ran them
+    again = run_bench(quick=True, out=out, jobs=1, **SMALL)
+    assert again["meta"]["n_run"] == again["meta"]["n_trials"]
+    assert (out / "trials.0000000000000000.stale.csv").exists()
+    fresh = run_bench(quick=True, out=out, jobs=1, fresh=True, **SMALL)
+    assert fresh["meta"]["n_run"] == fresh["meta"]["n_trials"]

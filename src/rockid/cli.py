@@ -92,6 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="report folder (reports/bench; quick: "
                    "reports/bench-quick)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--fresh", action="store_true",
+                   help="recompute every trial (the store is set aside, not deleted)")
     p.add_argument("--records", nargs="+", default=None, metavar="CSV",
                    help="your own measured records, scored for fit (no truth needed)")
     p.add_argument("--terms", default="chi,chidot,chidot*|chi|",
@@ -146,7 +148,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         res = run_bench(quick=args.quick, cases=args.cases, methods=args.methods,
                         noise=args.noise, seeds=args.seeds, jobs=args.jobs,
                         scheduler=args.scheduler, out=out, quiet=args.quiet,
-                        records=args.records, terms=args.terms, command=cmd)
+                        records=args.records, terms=args.terms, fresh=args.fresh,
+                        command=cmd)
     except KeyboardInterrupt:
         print(f"\nrockid: interrupted; finished trials are in {out}/trials.csv, run the same "
               "command again to resume", file=sys.stderr)

@@ -32,7 +32,7 @@ def run_bench(*, quick: bool = False, cases: list[str] | None = None,
               seeds: int | None = None, jobs: int | None = None, scheduler: str | None = None,
               out: str | Path = "reports/bench", quiet: bool = False,
               records: list[str] | None = None, terms: str = "chi,chidot,chidot*|chi|",
-              command: str = "rockid bench") -> dict[str, Any]:
+              fresh: bool = False, command: str = "rockid bench") -> dict[str, Any]:
     """Run (or resume) the grid and write the report; returns the run's summary.
 
     ``records``: the user's own measured CSV records, scored for fit only (no
@@ -68,7 +68,7 @@ def run_bench(*, quick: bool = False, cases: list[str] | None = None,
     bounds = crlb_table(case_objs, variants)
     store = out / "trials.csv"
     n_run, run_s = run_trials(trials, store, truth_lc, bounds, jobs=jobs, scheduler=scheduler,
-                              quiet=quiet, columns=store_columns(case_objs))
+                              quiet=quiet, columns=store_columns(case_objs), fresh=fresh)
     df = read_store(store)
     keys = {t.key for t in trials}
     df = df[df["key"].isin(keys)].sort_values("key").reset_index(drop=True)

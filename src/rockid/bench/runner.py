@@ -84,6 +84,45 @@ def read_store(path: Path):
     return df
 
 
+def code_fingerprint() -> str:
+    """A hash of rockid's own sources and the numeric libraries' versions.
+
+    Stored trials are reused only by the code that made them: a changed
+    estimator must not mix its numbers with an older one's.
+    """
+    import hashlib
+    import platform
+
+    import scipy
+
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(path.relative_to(root).as_posix().encode())
+        h.update(path.read_bytes())
+    h.update(f"numpy {np.__version__} scipy {scipy.__version__} "
+             f"python {platform.python_version()}".encode())
+    return h.hexdigest()[:16]
+
+
+def _check_store(store: Path, fresh: bool, quiet: bool) -> None:
+    """Set aside a store made by other code (or all of it with ``fresh``)."""
+    import json
+
+    side = store.with_suffix(".meta.json")
+    fp = code_fingerprint()
+    if store.exists() and store.stat().st_size:
+        old = json.loads(side.read_text()).get("fingerprint") if side.exists() else None
+        if fresh or old != fp:
+            stale = store.with_name(f"{store.stem}.{old or 'unknown'}.stale.csv")
+            store.replace(stale)
+            if not quiet:
+                why = "--fresh" if fresh else "the code changed since these trials were run"
+                print(f"rockid: note: {why}; the old trials are kept as {stale.name}",
+                      file=sys.stderr)
+    side.write_text(json.dumps({"fingerprint": fp}))
+
+
 def _drop_partial_line(path: Path) -> None:
     """A run killed mid-write can leave half a row: cut the file back to its last newline."""
     if not path.exists() or path.stat().st_size == 0:
@@ -124,9 +163,14 @@ class _Progress:
 
 def run_trials(trials: list[Trial], store: Path, truth_lc: dict, crlb: dict, jobs: int = 1,
                scheduler: str | None = None, quiet: bool = False,
-               columns: list[str] | None = None) -> tuple[int, float]:
-    """Run every trial not already in ``store``; returns (trials run now, seconds)."""
+               columns: list[str] | None = None, fresh: bool = False) -> tuple[int, float]:
+    """Run every trial not already in ``store``; returns (trials run now, seconds).
+
+    The store is reused only when the same code made it (``code_fingerprint``);
+    ``fresh`` sets it aside and recomputes everything.
+    """
     store.parent.mkdir(parents=True, exist_ok=True)
+    _check_store(store, fresh, quiet)
     _drop_partial_line(store)
     done = set()
     if store.exists() and store.stat().st_size:
