@@ -79,6 +79,31 @@ def main() -> None:
         report["rates"][label] = dict(zip(map(str, levels), row))
         md.append(f"| {label} | " + " | ".join(row) + " |")
         print(f"{label:32s} " + "  ".join(row))
+    # can any rule on ee's regression pick the truth? compare it with its confounder
+    from rockid.estimators import get_estimator
+    from rockid.selection import _fit
+    from rockid.terms import parse_terms
+
+    names = [t.name for t in parse_terms("poly:3+abs")]
+    true_cols = [names.index(n) for n in ("chi", "chidot", "chidot*|chi|")]
+    rival = [names.index(n) for n in ("chi", "chidot", "chi^2*chidot")]
+    ee = get_estimator("ee")
+    md += ["", "## Equation error: does its regression even prefer the truth?", "",
+           "Seeds (of 20) where {chi, chidot, chidot*|chi|} leaves a smaller residual than "
+           "{chi, chidot, chi^2*chidot} in the ee regression: no selection rule on that "
+           "regression can do better than this count.", ""]
+    report["ee_true_beats_rival"] = {}
+    for sigma in levels[1:]:
+        wins = 0
+        for seed in range(args.seeds):
+            rec = clean.copy(chi=clean.chi + np.random.default_rng(seed).normal(0, sigma,
+                                                                               clean.n))
+            X, y, _ = ee.regression(rec, parse_terms("poly:3+abs"))
+            wins += _fit(X, y, true_cols)["rss"] < _fit(X, y, rival)["rss"]
+        report["ee_true_beats_rival"][str(sigma)] = wins
+        md.append(f"- sigma {sigma:g}: {wins}/{args.seeds}")
+        print(f"ee regression prefers the true structure over chi^2*chidot: sigma {sigma:g}: "
+              f"{wins}/{args.seeds}")
     md += ["", "## Other wing-rock structures (stepwise on ftr; 10 seeds at 0.01 rad)", ""]
     for label, (model, kw) in OTHERS.items():
         lc = model.limit_cycle()
