@@ -307,9 +307,11 @@ def significant_trim(trim: float, se: float, chi: np.ndarray) -> float:
 
 
 def resolve_trim(t: np.ndarray, chi: np.ndarray, mode: str | float = "auto",
-                 omega0: float | None = None) -> tuple[float, float]:
+                 omega0: float | None = None, ext: Extrema | None = None) -> tuple[float, float]:
     """(trim, standard error) by ``mode``: 'auto' (envelope mid-line, kept only where
-    significant), 'mean' (the paper's step 7), 'none' (0), or a number (rad)."""
+    significant), 'mean' (the paper's step 7), 'none' (0), or a number (rad).
+
+    ``ext``: extrema of chi already found (they are then not searched again)."""
     if isinstance(mode, (int, float)) and not isinstance(mode, bool):
         return float(mode), 0.0
     if mode == "none":
@@ -318,9 +320,10 @@ def resolve_trim(t: np.ndarray, chi: np.ndarray, mode: str | float = "auto",
         return float(np.mean(chi)), 0.0
     if mode != "auto":
         raise InputError(f"trim={mode!r}; use 'auto', 'mean', 'none' or a number (rad)")
-    try:
-        ext = find_extrema(t, chi, center=float(np.median(chi)), omega0=omega0)
-    except RecordError:
-        return 0.0, math.inf
+    if ext is None:
+        try:
+            ext = find_extrema(t, chi, center=float(np.median(chi)), omega0=omega0)
+        except RecordError:
+            return 0.0, math.inf
     trim, se = estimate_trim(ext)
     return significant_trim(trim, se, chi), se

@@ -23,7 +23,7 @@ from ..model import LimitCycle, RollModel
 from ..records import RollRecord
 from ..terms import Term, parse_terms
 
-__all__ = ["Estimator", "Identification"]
+__all__ = ["Estimator", "Identification", "record_trim"]
 
 
 class Identification:
@@ -233,6 +233,17 @@ class Estimator(ABC):
     @abstractmethod
     def _fit(self, record: RollRecord, terms: tuple[Term, ...]) -> Identification:
         """Identify ``terms`` from ``record``; return the result (runtime is set by fit)."""
+
+
+def record_trim(record: RollRecord, terms: tuple[Term, ...], mode: str | float,
+                omega0: float | None = None) -> tuple[float, float]:
+    """(trim, standard error) for ``record``; none when the constant term ``1`` is a term,
+    which then absorbs the offset as a parameter."""
+    from ..signal import resolve_trim
+
+    if any(t.is_constant for t in terms):
+        return 0.0, 0.0
+    return resolve_trim(record.t, record.chi, mode, omega0)
 
 
 def _norm_ppf(p: float) -> float:

@@ -34,16 +34,7 @@ import numpy as np
 
 from ..errors import ConvergenceError, IdentifiabilityError, InputError
 from ..records import RollRecord
-from ..signal import (
-    Envelope,
-    Extrema,
-    dominant_omega,
-    envelope,
-    estimate_trim,
-    find_extrema,
-    noise_std,
-    significant_trim,
-)
+from ..signal import Envelope, dominant_omega, envelope, find_extrema, noise_std, resolve_trim
 from ..terms import Term, design_matrix, harmonic_matrix
 from .base import Estimator, Identification
 
@@ -144,7 +135,7 @@ class BTEstimator(Estimator):
         # refined extrema do not depend on the crossing level, so one search serves
         # both the trim estimate and the envelope
         ext = find_extrema(t_all, chi, omega0=omega0, noise=sigma, center=float(np.median(chi)))
-        trim, trim_se = self._trim(ext, chi)
+        trim, trim_se = resolve_trim(t_all, chi, self.trim, ext=ext)
         ext.x = ext.x - trim
         expected = int(record.duration * omega0 / math.pi)
         if ext.n < 6 <= expected // 2:
@@ -203,19 +194,6 @@ class BTEstimator(Estimator):
         else:
             X = design_matrix(terms, tr["q"], tr["qdot"])
         return X, tr["F"], tr
-
-    def _trim(self, ext: Extrema, chi: np.ndarray) -> tuple[float, float]:
-        if isinstance(self.trim, (int, float)) and not isinstance(self.trim, bool):
-            return float(self.trim), 0.0
-        if self.trim == "mean":
-            return float(np.mean(chi)), 0.0
-        if self.trim == "none":
-            return 0.0, 0.0
-        if self.trim != "auto":
-            raise InputError(f"bt: trim={self.trim!r}; use 'auto', 'mean', 'none' or a number "
-                             "(rad)")
-        trim, se = estimate_trim(ext)
-        return significant_trim(trim, se, chi), se
 
     def _fit(self, record: RollRecord, terms: tuple[Term, ...]) -> Identification:
         self._check_settings(terms)

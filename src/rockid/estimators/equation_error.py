@@ -16,10 +16,10 @@ import numpy as np
 
 from ..errors import InputError
 from ..records import RollRecord
-from ..signal import dominant_omega, resolve_trim
+from ..signal import dominant_omega
 from ..terms import Term, design_matrix
 from ..uncertainty import coloured_covariance
-from .base import Estimator, Identification
+from .base import Estimator, Identification, record_trim
 
 __all__ = ["EquationError", "regression_result"]
 
@@ -58,10 +58,8 @@ class EquationError(Estimator):
         """(X, y, info): the regressors, chi'' and what was done, on the kept samples."""
         from ..derivatives import differentiate
 
-        has_const = any(t.is_constant for t in terms)
         omega0, _ = dominant_omega(record.t, record.chi)
-        trim, trim_se = (0.0, 0.0) if has_const else resolve_trim(record.t, record.chi,
-                                                                   self.trim, omega0)
+        trim, trim_se = record_trim(record, terms, self.trim, omega0)
         x = record.chi - trim
         keep, xd, xdd, dinfo = differentiate(record.t, x, self.differentiation,
                                              window=self.window, order=self.order,

@@ -25,10 +25,10 @@ import numpy as np
 
 from ..errors import ConvergenceError, InputError, RecordError
 from ..records import RollRecord
-from ..signal import initial_rate, noise_std, resolve_trim
+from ..signal import initial_rate, noise_std
 from ..terms import Term
 from ..uncertainty import coloured_covariance
-from .base import Estimator, Identification
+from .base import Estimator, Identification, record_trim
 
 __all__ = ["OutputError"]
 
@@ -95,7 +95,7 @@ class OutputError(Estimator):
         if any(t.is_input for t in terms) and record.u is None:
             raise InputError("terms include u but the record has no input column")
         has_const = any(t.is_constant for t in terms)
-        trim, _ = (0.0, 0.0) if has_const else resolve_trim(record.t, record.chi, self.trim)
+        trim, _ = record_trim(record, terms, self.trim)
         y = record.chi - trim
         n = record.n
         dt = record.dt

@@ -21,9 +21,9 @@ import numpy as np
 
 from ..errors import InputError
 from ..records import RollRecord
-from ..signal import dominant_omega, resolve_trim
+from ..signal import dominant_omega
 from ..terms import Term
-from .base import Estimator, Identification
+from .base import Estimator, Identification, record_trim
 
 __all__ = ["SINDyEstimator"]
 
@@ -105,8 +105,7 @@ class SINDyEstimator(Estimator):
         has_u = any(t.is_input for t in terms)
         if has_u and record.u is None:
             raise InputError("terms include u but the record has no input column")
-        has_const = any(t.is_constant for t in terms)
-        trim, _ = (0.0, 0.0) if has_const else resolve_trim(record.t, record.chi, self.trim)
+        trim, _ = record_trim(record, terms, self.trim)
         t = record.t
         x = record.chi - trim
         omega0, _ = dominant_omega(t, x)
