@@ -68,6 +68,32 @@ def test_free_models_match_reference(spec, x0, v0):
     assert np.max(np.abs(traj.v - v_ref)) < 1e-7
 
 
+@pytest.mark.parametrize("spec,x0,v0,dt", [(DUFFING, 0.8, 0.0, 0.01), (QUADRATIC, 0.3, -1.0, 0.002),
+                                           (EQ33, 1.0, 0.5, 0.01), (EQ33, 0.1, 0.0, 0.05)],
+                         ids=["duffing", "quadratic", "eq33", "eq33-coarse"])
+def test_dense_output_run_matches_reference(spec, x0, v0, dt):
+    # steps of theta / rho spanning several samples (kinks of |x| and |x'| included),
+    # read off DOP853's dense output: at the exact map's theta, ~1e-8 of the amplitude
+    t = np.arange(0, 20.0, dt)
+    x_ref, v_ref = _reference(*spec, t, x0, v0)
+    for theta, tol in ((0.35, 1e-7), (0.15, 1e-9)):
+        traj = dynamics.simulate(parse_terms(spec[0]), spec[1], t, x0, v0, dense=True,
+                                 theta=theta)
+        assert not traj.diverged and traj.S is None
+        assert np.max(np.abs(traj.x - x_ref)) < tol * np.max(np.abs(x_ref))
+        assert np.max(np.abs(traj.v - v_ref)) < tol * np.max(np.abs(v_ref))
+
+
+def test_dense_output_refuses_inputs_and_sensitivities():
+    t = np.arange(0, 1.0, 0.01)
+    with pytest.raises(ValueError, match="free run"):
+        dynamics.simulate(parse_terms(EQ33[0]), EQ33[1], t, 0.1, 0.0, dense=True,
+                          sensitivities=True)
+    with pytest.raises(ValueError, match="free run"):
+        dynamics.simulate(parse_terms(FORCED[0]), FORCED[1], t, 0.1, 0.0, u=np.zeros(t.size),
+                          dense=True)
+
+
 def test_forced_model_with_trim_matches_reference():
     t = np.arange(0, 30.0, 0.01)
     u = _input(t)

@@ -17,6 +17,12 @@ import numpy as np
 MAX_SUBSTEPS = 100_000  # per sample interval: a wildly unstable trial model stops here
 BLOWUP = 1e6  # |x| beyond this is divergence: the rest of the output is NaN
 TINY = 1e-290  # smaller states and sensitivities are zero (no subnormal arithmetic)
+#: the cubic Hermite root is bisected to this share of the step: the interpolant is
+#: itself only ~1e-4 of the step from the crossing, which Newton then polishes
+HERMITE_TOL = 1e-9
+#: a crossing's Newton correction below this share of the step ends the search by
+#: extrapolation (its square, ~1e-14 of the step, is the next correction's size)
+EXTRAPOLATE = 1e-7
 
 # Dormand & Prince's 8(5,3) propagating formula (Hairer, Norsett & Wanner): the
 # coefficients of scipy.integrate's DOP853, stages 1..12 (no error estimate is used).
@@ -264,7 +270,7 @@ def _hermite_root(y0, y1, d0, d1, h):
             glo = ym
         else:
             hi = mid
-        if hi - lo < 1e-15 * h:
+        if hi - lo < HERMITE_TOL * h:
             break
     return hi
 
@@ -285,6 +291,7 @@ def _advance(z, t, h, ua, du, c, E, npar, xk, vk, want_ext, ext_t, ext_x, n_ext,
     ``ev_z`` has room, also the event's kind, 1 for x' = 0 and 0 for x = 0, into
     ``ev_kind`` and the whole state with its sensitivities into ``ev_z``).
     """
+    nt = c.size
     rem = h
     tt = t
     uu = ua
@@ -324,6 +331,24 @@ def _advance(z, t, h, ua, du, c, E, npar, xk, vk, want_ext, ext_t, ext_x, n_ext,
                 break
             new = min(max(tau - gval / slope, 0.0), rem)
             if not math.isfinite(new) or abs(new - tau) <= 1e-14 * rem:
+                break
+            if abs(new - tau) <= EXTRAPOLATE * rem and new > 0.0:
+                # the last Newton correction is tiny: move the state (and sensitivities)
+                # to the crossing along z'(tau) instead of re-taking the step; the error,
+                # z'' d^2 / 2, is below rounding (Newton's next correction would be too)
+                d = new - tau
+                f, fx, fv = _moment(c, E, zs[0], zs[1], uu + du * tau, sxf, svf, g)
+                for j in range(npar):
+                    sx_j = zs[2 + j]
+                    sv_j = zs[2 + npar + j]
+                    zs[2 + j] = sx_j + d * sv_j
+                    zs[2 + npar + j] = sv_j + d * (fx * sx_j + fv * sv_j
+                                                   + (g[j] if j < nt else 0.0))
+                x_now = zs[0]
+                zs[0] = x_now + d * zs[1]
+                zs[1] = zs[1] + d * f
+                tau = new
+                gval = zs[which]
                 break
             tau = new
         if not tau > 0.0:  # a grazing crossing Newton cannot place: take the step whole
@@ -438,6 +463,135 @@ def _simulate(c, E, t, u, x0, v0, npar, theta, rho_floor, xk, vk, budget):
         for j in range(npar):
             S[i + 1, j] = z[2 + j]
     return xs, vs, S, diverged
+
+
+# DOP853's dense output (Hairer, Norsett & Wanner; scipy.integrate's coefficients, read
+# from scipy rather than copied): three extra stages (rows 13-15 of the extended tableau,
+# row 12 being the step's end, the next step's first stage) and the 7th-order
+# interpolant's coefficients. Only :func:`_simulate_dense` uses them, four stages a step.
+def _dense_tableau():
+    from scipy.integrate._ivp import dop853_coefficients as ref
+
+    return (np.ascontiguousarray(ref.A[12:16, :16]), np.ascontiguousarray(ref.C[12:16]),
+            np.ascontiguousarray(ref.D))
+
+
+_A_EXTRA, _C_EXTRA, _D_DENSE = _dense_tableau()
+
+
+@nb.njit(cache=True)
+def _simulate_dense(c, E, t, x0, v0, theta, rho_floor, xk, vk, budget):
+    """x, v of a free run (no input, no sensitivities) on the sample times t, stepping by
+    theta / rho regardless of the sampling and reading the samples off each step's
+    dense output.
+
+    A record sampled finely has many samples per step: :func:`_simulate` takes at least
+    one step per sample (its accuracy at 0.15 ~1e-10 of the amplitude); here a step
+    spans several samples at the events' accuracy (``theta`` 0.35: ~1e-8), for one
+    third more stages a step. A step that crosses a kink (x = 0 with |x| terms, x' = 0
+    with |x'| terms) is taken again sample by sample, split at the crossing by
+    :func:`_advance`, so the interpolant never spans a kink.
+    """
+    n = t.size
+    nt = c.size
+    z = np.zeros(2)
+    z[0] = x0
+    z[1] = v0
+    xs = np.full(n, np.nan)
+    vs = np.full(n, np.nan)
+    K = np.empty((16, 2))
+    g = np.empty(max(nt, 1))
+    P = np.empty((4, _pmax(E) + 1))
+    tmp = np.empty(2)
+    z1 = np.empty(2)
+    zs = np.empty(2)
+    Fd = np.empty((7, 2))
+    dummy = np.empty(0)
+    no_kind = np.empty(0, dtype=np.int64)
+    no_z = np.empty((0, 2))
+    xs[0] = z[0]
+    vs[0] = z[1]
+    tc = t[0]
+    i = 1  # the next sample to fill
+    steps = 0
+    diverged = False
+    while i < n:
+        rho = max(_rho(c, E, z[0], z[1], 0.0, g), rho_floor, 1e-6)
+        if not math.isfinite(rho):
+            diverged = True
+            break
+        h = min(theta / rho, t[n - 1] - tc)
+        if not h > 0.0:  # the last sample reached to rounding
+            for k in range(i, n):
+                xs[k] = z[0]
+                vs[k] = z[1]
+            break
+        steps += 1
+        if (budget > 0 and steps > budget) or steps > MAX_SUBSTEPS * n:
+            diverged = True
+            break
+        _rk(z, h, 0.0, 0.0, c, E, 0, 0.0, 0.0, K, g, P, tmp, z1)
+        t1 = tc + h
+        if (xk and _crosses(z[0], z1[0])) or (vk and _crosses(z[1], z1[1])):
+            # a kink inside: sample by sample, each split at its crossing
+            last = tc
+            while i < n and t[i] <= t1:
+                _advance(z, last, t[i] - last, 0.0, 0.0, c, E, 0, xk, vk, False, dummy,
+                         dummy, 0, K, g, P, tmp, z1, zs, False, no_kind, no_z)
+                last = t[i]
+                xs[i] = z[0]
+                vs[i] = z[1]
+                i += 1
+            if last < t1:
+                _advance(z, last, t1 - last, 0.0, 0.0, c, E, 0, xk, vk, False, dummy,
+                         dummy, 0, K, g, P, tmp, z1, zs, False, no_kind, no_z)
+        else:
+            # the extended stages: K[12] = f(t + h, z1), then rows 13-15
+            K[12, 0] = z1[1]
+            K[12, 1] = _moment(c, E, z1[0], z1[1], 0.0, 0.0, 0.0, g)[0]
+            for s in range(13, 16):
+                for q in range(2):
+                    acc = 0.0
+                    for j in range(s):
+                        acc += _A_EXTRA[s - 12, j] * K[j, q]
+                    tmp[q] = z[q] + h * acc
+                K[s, 0] = tmp[1]
+                K[s, 1] = _moment(c, E, tmp[0], tmp[1], 0.0, 0.0, 0.0, g)[0]
+            for q in range(2):
+                dz = z1[q] - z[q]
+                Fd[0, q] = dz
+                Fd[1, q] = h * K[0, q] - dz
+                Fd[2, q] = 2.0 * dz - h * (K[12, q] + K[0, q])
+                for r in range(4):
+                    acc = 0.0
+                    for j in range(16):
+                        acc += _D_DENSE[r, j] * K[j, q]
+                    Fd[3 + r, q] = h * acc
+            while i < n and t[i] <= t1:
+                s_ = (t[i] - tc) / h
+                for q in range(2):
+                    y = 0.0
+                    for r in range(7):  # scipy's Dop853DenseOutput, Horner-like
+                        y += Fd[6 - r, q]
+                        if r % 2 == 0:
+                            y *= s_
+                        else:
+                            y *= 1.0 - s_
+                    if q == 0:
+                        xs[i] = z[0] + y
+                    else:
+                        vs[i] = z[1] + y
+                i += 1
+            z[0] = z1[0]
+            z[1] = z1[1]
+        tc = t1
+        for q in range(2):
+            if abs(z[q]) < TINY:
+                z[q] = 0.0
+        if not (abs(z[0]) < BLOWUP and math.isfinite(z[1])):
+            diverged = True
+            break
+    return xs, vs, diverged
 
 
 @nb.njit(cache=True)

@@ -131,7 +131,8 @@ def _prepare(terms: Sequence[Term] | np.ndarray, coefficients: Sequence[float] |
 def simulate(terms: Sequence[Term] | np.ndarray, coefficients: Sequence[float] | np.ndarray,
              t: np.ndarray, x0: float, v0: float, u: np.ndarray | None = None, *,
              sensitivities: bool = False, theta: float = THETA,
-             max_substeps: int | None = None, input_hold: str = "linear") -> Trajectory:
+             max_substeps: int | None = None, input_hold: str = "linear",
+             dense: bool = False) -> Trajectory:
     """The response x(t_i) (and d x / d theta) of x'' = F(x, x', u) from (x0, v0) at t[0].
 
     ``t`` is any increasing grid (uniform or not); ``u`` its input samples
@@ -145,6 +146,12 @@ def simulate(terms: Sequence[Term] | np.ndarray, coefficients: Sequence[float] |
     it the run stops and is reported diverged, the rest NaN. A fitter trying
     wild trial models sets it, so one trial far stiffer than the sampling
     costs a bounded time rather than minutes.
+
+    ``dense=True`` (a free run: no input, no sensitivities) steps by theta / rho
+    whatever the sampling and reads the samples off each step's 7th-order dense
+    output: for a record with many samples per step, a few times faster, at the
+    accuracy of ``theta`` itself (~1e-8 of the amplitude at 0.35, against ~1e-10
+    at the default 0.15 with at least one step per sample).
     """
     E, c = _prepare(terms, coefficients)
     t = np.ascontiguousarray(t, dtype=float).reshape(-1)
@@ -169,6 +176,15 @@ def simulate(terms: Sequence[Term] | np.ndarray, coefficients: Sequence[float] |
         t = t[0] + np.arange(u.size) * ((t[-1] - t[0]) / (u.size - 1))
     npar = c.size + 2 if sensitivities else 0
     xk, vk = _kinks(E)
+    if dense:
+        if sensitivities or np.any(E[:, 4] > 0):
+            raise ValueError("dense=True is for a free run without sensitivities")
+        from ._kernel import _simulate_dense
+
+        xs, vs, div = _simulate_dense(c, E, t, float(x0), float(v0), float(theta),
+                                      frequency_bound(E, c), xk, vk,
+                                      int(max_substeps) if max_substeps else 0)
+        return Trajectory(xs, vs, None, bool(div))
     from ._kernel import _simulate
 
     xs, vs, S, div = _simulate(c, E, t, u, float(x0), float(v0), npar, float(theta),
@@ -292,6 +308,7 @@ def warm_up() -> None:
     E = np.array([[1, 0, 0, 0, 0], [0, 1, 1, 0, 0]], dtype=np.int64)
     simulate(E, [-1.0, -0.1], np.linspace(0.0, 0.1, 3), 0.1, 0.0, sensitivities=True)
     simulate(E, [-1.0, -0.1], np.linspace(0.0, 0.1, 3), 0.1, 0.0)
+    simulate(E, [-1.0, -0.1], np.linspace(0.0, 0.1, 3), 0.1, 0.0, dense=True)
     extrema(E, [-1.0, -0.1], 0.1, 0.0, (0.0, 0.1))
     events(E, [-1.0, -0.1], 0.1, 0.0, (0.0, 0.1), max_count=2, sensitivities=True)
     rhs(E, [-1.0, -0.1], np.zeros(1), np.zeros(1))

@@ -35,6 +35,7 @@ efficiency a chi-square interval.
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import time
@@ -481,8 +482,11 @@ def _bt_row(task: Task) -> dict[str, Any]:
     return row
 
 
-#: timed fits per record of the bt study's speed task (after one untimed warm-up fit)
+#: task kinds that time a fit: run alone, after the study's other tasks (run_study)
+TIMED_KINDS = ("bt_speed",)
+#: timed fits per record of the bt study's speed task, after BT_SPEED_WARMUP untimed ones
 BT_SPEED_FITS = 15
+BT_SPEED_WARMUP = 3
 
 
 def _bt_speed_row(task: Task) -> dict[str, Any]:
@@ -497,11 +501,21 @@ def _bt_speed_row(task: Task) -> dict[str, Any]:
     est = get_estimator("bt", terms=",".join(model.names), **dict(BT_METHODS[task.label]))
     detail: dict[str, Any] = {}
     for name, rec in (("clean", clean), ("noisy", noisy)):
-        est.fit(rec)  # warm-up: imports, the compiled kernel's cache
-        times = []
-        for _ in range(BT_SPEED_FITS):
+        for _ in range(BT_SPEED_WARMUP):  # imports, the compiled kernel's cache, allocator
             est.fit(rec)
-            times.append(est.result_.runtime_s)
+        times = []
+        # as timeit does, the cyclic garbage collector is off while timing: a collection
+        # of the whole process's objects (pandas, numba, ...) lands in whichever fit
+        # happens to trigger it and measures the process, not the method
+        gc_was_on = gc.isenabled()
+        gc.disable()
+        try:
+            for _ in range(BT_SPEED_FITS):
+                est.fit(rec)
+                times.append(est.result_.runtime_s)
+        finally:
+            if gc_was_on:
+                gc.enable()
         detail[name] = {"min_ms": 1e3 * min(times), "median_ms": 1e3 * float(np.median(times))}
     return {"key": task.key, "kind": "bt_speed", "case": task.case, "variant": task.variant,
             "sigma": math.nan, "method": task.label, "seed": 0, "status": "timed",
@@ -766,8 +780,14 @@ def run_study(study: str, *, quick: bool = False, seeds: int | None = None,
     cache = DerivedCache(out / "derived.json")
     tasks, columns = study_tasks(study, quick, seeds, cache)
     store = store_path(out)
-    n_run, run_s = run_tasks(tasks, store, _work, jobs=jobs, scheduler=scheduler, quiet=quiet,
-                             fresh=fresh)
+    # timing tasks run after the rest, one at a time in one local process: a fit timed
+    # beside another worker's fits measures the two cores' contention, not the method
+    timed = [t for t in tasks if getattr(t, "kind", "") in TIMED_KINDS]
+    n_run, run_s = run_tasks([t for t in tasks if t not in timed], store, _work, jobs=jobs,
+                             scheduler=scheduler, quiet=quiet, fresh=fresh)
+    if timed:
+        n_timed, timed_s = run_tasks(timed, store, _work, jobs=1, quiet=quiet)
+        n_run, run_s = n_run + n_timed, run_s + timed_s
     df = select_rows(read_store(store, columns), tasks)
     meta = {"command": command, "study": study, "n_trials": len(tasks),
             **store_provenance(store)}
@@ -1712,10 +1732,11 @@ def _report_bt(out: Path, df, meta: dict[str, Any], cache: Any) -> list[Path]:
     for label, cells in rows:
         md.append(f"| {_md_cell(label)} | " + " | ".join(cells) + " |")
     md += ["", f"Warm timing: {BT_SPEED_FITS} fits of the 3001-sample Eq. 33 growth record "
-           "after one untimed fit, in one of the study's workers (the fit's own runtime: no "
-           "bias-check refits); it depends on the machine and its load (the other worker "
-           "runs beside it). Bias/CRLB targets use the 20-seed bias, whose 95 % interval is "
-           "given above.", ""]
+           f"after {BT_SPEED_WARMUP} untimed ones, in one process after the study's other "
+           "tasks have finished, with the garbage collector off while timing (as timeit "
+           "does); the fit's own runtime (preparation and fit; no bias-check refits). It "
+           "depends on the machine. Bias/CRLB targets use the 20-seed bias, whose 95 % "
+           "interval is given above.", ""]
     bad = df[df["failed"]]
     if not bad.empty:
         md += ["## Why fits failed (first reason per record and method)", "",

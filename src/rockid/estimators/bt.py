@@ -219,13 +219,17 @@ class BTEstimator(Estimator):
             return self.order
         return 1 if self._first_order_settings() else "exact"
 
-    def trial(self, record: RollRecord | PreparedRecord) -> dict[str, Any]:
+    def trial(self, record: RollRecord | PreparedRecord, *,
+              samples: int | None = None) -> dict[str, Any]:
         """Steps 1–6: the trial solution and the forcing function on the fit window.
 
         Returns a dict with t, q, qdot, a, mu, omega, theta, A, Adot, C1, C2,
         f, F, trim and the solver's diagnostics. omega0, the noise level, the
         extrema and the trim are the prepared record's (a raw record is
-        prepared without the free-oscillation checks).
+        prepared without the free-oscillation checks). ``samples``: evaluate
+        the trial on every k-th sample of the fit window only, k the largest that
+        keeps at least that many (None: every sample); the exact map's start
+        needs no more than the bootstrap's :data:`DRAW_SAMPLES`.
         """
         if not isinstance(record, PreparedRecord):
             self.check_settings(parse_terms(self.terms))
@@ -251,6 +255,8 @@ class BTEstimator(Estimator):
         env = envelope(ext, correct_phase=self.envelope_correction)
         inside = (t_all >= env.t0) & (t_all <= env.t1)
         t = t_all[inside]
+        if samples is not None and t.size > samples:
+            t = t[::t.size // samples]
         A = env.A(t)
         if np.any(A <= 0):
             raise ConvergenceError("bt: the amplitude envelope crosses zero; the record is "
@@ -297,15 +303,18 @@ class BTEstimator(Estimator):
                           trim=tr["trim"], info=tr)
 
     def _fit(self, prepared: PreparedRecord, terms: tuple[Term, ...]) -> Identification:
-        tr = self.trial(prepared)  # steps 1-6 (and the record's checks) serve both orders
+        # steps 1-6 (and the record's checks) serve both orders; the exact map only
+        # starts from the first-order fit, which a subsample of the smooth trial
+        # solution gives to well below its spread (as for the bootstrap's draws)
         if self.resolved_order() != "exact":
-            return self._fit_first_order(terms, tr)
+            return self._fit_first_order(terms, self.trial(prepared))
+        tr = self.trial(prepared, samples=DRAW_SAMPLES)
         try:
             return self._fit_exact(prepared, terms, tr)
         except (ConvergenceError, RecordError) as exc:
             if self.order != "auto":
                 raise
-            return self._fall_back(terms, tr, exc)
+            return self._fall_back(terms, self.trial(prepared), exc)
 
     def _fall_back(self, terms: tuple[Term, ...], tr: dict[str, Any],
                    exc: RockidError) -> Identification:

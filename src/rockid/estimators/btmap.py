@@ -148,9 +148,20 @@ class _Windows:
 
     def newton(self, c: np.ndarray, z: np.ndarray, nu: int) -> np.ndarray:
         """Root of the nu-th derivative of each polynomial near z (nu 0: crossing, 1: extremum)."""
+        # the nu-th and (nu+1)-th derivatives' coefficients, evaluated by Horner's rule
+        p = self.powers
+        fac = np.ones(p.size)
+        for j in range(nu):
+            fac = fac * (p - j)
+        a = (c * fac)[:, nu:]
+        b = a[:, 1:] * np.arange(1, a.shape[1])
         for _ in range(12):  # quadratic convergence from a start inside the window
-            f = np.sum(c * self.rows(z, nu), axis=1)
-            d = np.sum(c * self.rows(z, nu + 1), axis=1)
+            f = a[:, -1]
+            for k in range(a.shape[1] - 2, -1, -1):
+                f = f * z + a[:, k]
+            d = b[:, -1]
+            for k in range(b.shape[1] - 2, -1, -1):
+                d = d * z + b[:, k]
             step = np.where(d != 0, f / np.where(d != 0, d, 1.0), 0.0)
             z = np.clip(z - step, -1.5, 1.5)
             if np.all(np.abs(step) < 1e-12):
@@ -657,9 +668,17 @@ def _small(step: np.ndarray, A: np.ndarray) -> bool:
 
 def _model_samples(E, theta, feats: Features, t: np.ndarray):
     """(x, x') of the model run from its start extremum at the windows' sample times
-    (forward, and backward over the first window by time reversal); None if it fails."""
+    (forward, and backward over the first window by time reversal); None if it fails.
+
+    On a noisy record the run steps at the map's own :data:`MAP_THETA` and reads the
+    samples off its dense output (~1e-8 of the amplitude, a ten-thousandth of any
+    measurable noise, at a third of the cost on a finely sampled record); a noise-free
+    record's shape correction keeps the per-sample run (~1e-10), since there the
+    features' floor is :data:`NOISE_FLOOR`.
+    """
     from .. import dynamics
 
+    run_opts = {} if feats.clean else {"dense": True, "theta": MAP_THETA}
     nt = E.shape[0]
     coef, x0, t0 = theta[:nt], float(theta[nt]), float(theta[nt + 1])
     lo = int(min(feats.e_win.win.min(), feats.c_win.win.min()))
@@ -669,7 +688,7 @@ def _model_samples(E, theta, feats: Features, t: np.ndarray):
     idx = np.arange(lo, hi + 1)
     after = idx[t[idx] > t0]
     before = idx[t[idx] <= t0][::-1]
-    run = dynamics.simulate(E, coef, np.r_[t0, t[after]], x0, 0.0)
+    run = dynamics.simulate(E, coef, np.r_[t0, t[after]], x0, 0.0, **run_opts)
     if run.diverged:
         return None
     xs[after] = run.x[1:]
@@ -677,7 +696,7 @@ def _model_samples(E, theta, feats: Features, t: np.ndarray):
     if before.size:
         # time reversal: y(tau) = x(t0 - tau) obeys y'' = sum D_k (-1)^q term_k(y, y')
         rev = coef * np.where(E[:, 1] % 2 == 1, -1.0, 1.0)
-        back = dynamics.simulate(E, rev, np.r_[0.0, t0 - t[before]], x0, 0.0)
+        back = dynamics.simulate(E, rev, np.r_[0.0, t0 - t[before]], x0, 0.0, **run_opts)
         if back.diverged:
             return None
         xs[before] = back.x[1:]
