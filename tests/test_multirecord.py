@@ -59,6 +59,19 @@ def test_per_record_trims_are_recovered(clean):
                                atol=2e-3)
 
 
+def test_predict_of_a_joint_result_takes_the_record_trim(clean):
+    res = rockid.identify(clean, method="oe")
+    # each record has its own trim: the result has none to give another record
+    with pytest.raises(rockid.InputError, match="trim="):
+        res.predict(clean[1])
+    # with the second record's own trim, the free run is that record (noise-free)
+    pred = res.predict(clean[1], trim=res.records[1].trim)
+    assert np.max(np.abs(pred - clean[1].chi)) < 1e-6
+    # the first record's trim, 0.05 rad off, shows in the prediction's offset
+    off = res.predict(clean[1], trim=res.records[0].trim)
+    assert abs(float(np.mean(off - pred)) - (SPECS[0][2] - SPECS[1][2])) < 1e-3
+
+
 @pytest.mark.parametrize("method", ["oe", "ftr"])
 def test_a_list_of_one_record_is_the_single_record_fit(method):
     rec = rockid.simulate("delta80", dt=0.01, t_end=15, noise_std=0.01, seed=4)

@@ -358,7 +358,8 @@ class Identification:
         return self._lco  # type: ignore[return-value]
 
     def predict(self, record: RollRecord, *, x0: float | None = None,
-                v0: float | None = None, start: str = "fit") -> np.ndarray:
+                v0: float | None = None, start: str = "fit",
+                trim: float | None = None) -> np.ndarray:
         """The identified model's free run on ``record``'s time grid (chi, rad, trim included).
 
         The initial state, unless ``x0`` and ``v0`` are given: ``start="fit"``
@@ -370,6 +371,10 @@ class Identification:
         phase of the whole run by one noisy state (a correct model can look half
         a period off). Given only one of x0, v0, the other is read from the
         samples. The input ``u`` is the record's when the model has one.
+
+        ``trim`` (rad): the record's trim, default the result's. A result fitted to
+        several records has one trim per record (``records[k].trim``) and no trim
+        of its own to give another record, so there ``trim`` must be given.
         """
         from .records import RollRecord
         from .signal import initial_rate
@@ -379,7 +384,15 @@ class Identification:
                              "rockid.simulate)")
         if start not in ("fit", "samples"):
             raise InputError(f"predict(): start={start!r} is not 'fit' or 'samples'")
-        model = self.model
+        if trim is None:
+            if self.records and len(self.records) > 1:
+                raise InputError(f"predict(): this result fits one model to "
+                                 f"{len(self.records)} records, each with its own trim; pass "
+                                 "trim= for the record you predict (res.records[k].trim for "
+                                 "the k-th fitted record)")
+            trim = self.trim
+        trim = float(trim)
+        model = RollModel(self.terms, np.array(self.coefficients), trim)
         if model.needs_input and record.u is None:
             raise InputError("the model has an input term u but the record has no input column")
         hold = self.diagnostics.get("input_hold", "linear") if model.needs_input else "linear"
@@ -389,7 +402,7 @@ class Identification:
             x0, v0 = fit_initial_state(model, record.t, record.chi,
                                        record.u if model.needs_input else None,
                                        input_hold=hold)
-        x = record.chi - self.trim
+        x = record.chi - trim
         x0 = float(x[0]) if x0 is None else float(x0)
         v0 = initial_rate(record.t, x) if v0 is None else float(v0)
         # the input between samples as the fit read it (oe's input_hold)
