@@ -58,6 +58,27 @@ def test_zoo_growth_noise_free(name):
     assert np.all(np.abs(res.coefficients / truth - 1) < 5e-4), res.coefficients
 
 
+@pytest.mark.parametrize("seed", [8, 12])
+def test_coarse_noisy_windows_converge(seed):
+    # NEM 25's growth record has 19 samples a half-cycle; at 0.01 rad these noise draws
+    # put one crossing 6 samples from an extremum, so every window is 5 samples wide.
+    # A quartic there interpolated the noise and the map did not converge even from
+    # the true coefficients (the bt study's 2 of 20); the fit now stays within a few
+    # of its own standard errors of the truth (the study's bt exact seeds 8 and 12)
+    from rockid.bench.grid import add_noise, record_rng, white
+
+    case = rockid.CASES["nem25"]
+    truth = np.array(case.model.coefficients)
+    clean = case.record("growth")
+    rec = clean.copy(chi=add_noise(clean.chi, white(0.01),
+                                   record_rng("nem25 growth", "white 0.01", seed)))
+    res = _exact(rec, ",".join(case.model.names))
+    assert res.diagnostics["window_half_width"] == 2
+    assert res.trusted, res.warnings
+    z = (np.asarray(res.coefficients) - truth) / np.asarray(res.std_errors)
+    assert np.all(np.abs(z) < 4), z
+
+
 def test_missing_term_is_untrusted_with_the_reason():
     res = _exact(CUBIC.simulate(t_end=30.0, dt=0.01, x0=0.1))  # no chi^3 among the terms
     assert not res.trusted

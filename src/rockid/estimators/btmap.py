@@ -250,7 +250,12 @@ def read_features(t: np.ndarray, y: np.ndarray, ext_t: np.ndarray, clean: bool) 
     if gap < 2 or np.min(i_e) - hw < 0 or np.max(i_e) + hw >= n:
         raise RecordError("bt: the record is sampled too coarsely (or its first or last "
                           "extremum too near its end) for the exact map's local fits")
-    e_win = _Windows(t, i_e, hw, 4)
+    # a quartic through a noisy 5-sample window interpolates the noise: its extremum is
+    # far from linear in the samples (timing errors of tens of sd, and the first
+    # windows' fit wanders off: 2 of 20 NEM 25 growth records at 0.01 rad, 19 samples a
+    # half-cycle). A parabola there is well conditioned, and its shape error only seeds
+    # the first pass: the re-reading's model-shaped fits replace these features
+    e_win = _Windows(t, i_e, hw, 4 if clean or hw > 2 else 2)
     c_win = _Windows(t, i_c, hw, 4 if clean else 3)
     e_t, e_x, e_cov, e_bias = _read(e_win, y, (ext_t - e_win.tc) / e_win.scale, "extremum")
     c_t, c_s, c_cov, _ = _read(c_win, y, (mid - c_win.tc) / c_win.scale, "crossing")
