@@ -58,22 +58,26 @@ def test_zoo_growth_noise_free(name):
     assert np.all(np.abs(res.coefficients / truth - 1) < 5e-4), res.coefficients
 
 
-@pytest.mark.parametrize("seed", [8, 12])
-def test_coarse_noisy_windows_converge(seed):
-    # NEM 25's growth record has 19 samples a half-cycle; at 0.01 rad these noise draws
-    # put one crossing 6 samples from an extremum, so every window is 5 samples wide.
-    # A quartic there interpolated the noise and the map did not converge even from
-    # the true coefficients (the bt study's 2 of 20); the fit now stays within a few
-    # of its own standard errors of the truth (the study's bt exact seeds 8 and 12)
+@pytest.mark.parametrize("name,kind,seed", [
+    ("nem25", "growth", 8), ("nem25", "growth", 12), ("nem21_5", "growth", 7),
+    ("nem21_5", "growth", 16), ("elzebda25_abs", "growth", 4), ("duffing", "decay", 13)])
+def test_noisy_records_the_map_once_lost_converge(name, kind, seed):
+    # the bt study's records (0.01 rad) on which the map did not converge, not even from
+    # the true coefficients: NEM's records have 19 samples a half-cycle, and these noise
+    # draws put a crossing 5-6 samples from an extremum, so every window is 5 samples
+    # wide, where a quartic interpolated the noise; and one extremum read in each
+    # NEM 21.5 record (a polynomial bent by the noise, its root beyond the window) was
+    # 160 of its standard deviations off. Each fit now stays within a few of its own
+    # standard errors of the truth
     from rockid.bench.grid import add_noise, record_rng, white
 
-    case = rockid.CASES["nem25"]
+    case = rockid.CASES[name]
     truth = np.array(case.model.coefficients)
-    clean = case.record("growth")
+    clean = case.record(kind)
     rec = clean.copy(chi=add_noise(clean.chi, white(0.01),
-                                   record_rng("nem25 growth", "white 0.01", seed)))
+                                   record_rng(f"{name} {kind}", "white 0.01", seed)))
     res = _exact(rec, ",".join(case.model.names))
-    assert res.diagnostics["window_half_width"] == 2
+    assert res.diagnostics["order"] == "exact"
     assert res.trusted, res.warnings
     z = (np.asarray(res.coefficients) - truth) / np.asarray(res.std_errors)
     assert np.all(np.abs(z) < 4), z

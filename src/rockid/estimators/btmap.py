@@ -66,6 +66,9 @@ MISFIT_MARGIN = 0.25
 MAP_THETA = 0.35
 #: half-cycles of the first stage of the growing window
 FIRST_STAGE = 8
+#: the growing window takes in only the events the last fit's model places within this
+#: share of a half-cycle (a start within a tenth takes the whole record at once)
+SLIP_TOL = 0.25
 MAX_ITER = 30
 #: re-readings of the features at the estimate (model-shaped fits on a noisy record):
 #: a fixed-point iteration, stopped when a pass has moved the estimate by less than
@@ -198,7 +201,21 @@ def _read(win: _Windows, y: np.ndarray, z0: np.ndarray, kind: str):
     cov[:, 0, 0] = np.sum(a * a, axis=1)
     cov[:, 1, 1] = np.sum(b * b, axis=1)
     cov[:, 0, 1] = cov[:, 1, 0] = np.sum(a * b, axis=1)
+    # a read whose root lies beyond the window's samples, or an extremum of the wrong
+    # curvature (a maximum that curves up), is no reading: the noise bent the polynomial,
+    # and its linearised covariance means nothing (a value 160 sd off on a NEM 21.5
+    # record). It keeps its place in the event sequence with no weight; the re-reading's
+    # model-shaped fits, linear in the samples, read it again
+    bad = np.abs(z) > 1.0
+    if kind == "extremum":
+        bad |= p2 * val >= 0
+    cov[bad] *= NO_INFORMATION
+    bias[bad] = 0.0
     return t, val, cov, bias
+
+
+#: the covariance factor of a feature read that carries no information (see _read)
+NO_INFORMATION = 1e10
 
 
 #: extrema nearer zero than this many noise standard deviations are left out of the map:
@@ -430,6 +447,17 @@ def fit_map(terms: tuple[Term, ...], feats: Features, start: np.ndarray, sigma: 
                     raise ConvergenceError("bt: the exact map's model, fitted to the first "
                                            f"{k} extrema, does not run through the next one")
                 nxt = k + max(1, (nxt - k) // 2)
+            # the new window ends before the first event the model misses by more than
+            # SLIP_TOL of a half-cycle: beyond it the fit could lock its events onto the
+            # record's next ones (a cycle slip; a growing record's phase at the cycle
+            # hangs on the whole growth); at least one extremum more
+            off = np.abs(P[0] - meas_t[:2 * nxt - 1])
+            slip = np.flatnonzero(off > SLIP_TOL * half)
+            if slip.size:
+                held = max(k + 1, int(slip[0] + 1) // 2)
+                if held < nxt:
+                    nxt = held
+                    P = (P[0][:2 * nxt - 1], P[1][:2 * nxt - 1], P[2][:2 * nxt - 1], P[3])
             k = nxt
 
     W = whiten(cov)
