@@ -308,26 +308,9 @@ class OutputError(Estimator):
             cov = coloured_covariance(S, resid) if covariance == "coloured" else cov_white
         with np.errstate(all="ignore"):
             se = np.sqrt(np.clip(np.diag(cov), 0, None))
-        if not (np.all(np.isfinite(cov)) and np.all(np.isfinite(se))):
-            # a degenerate fit (sensitivities overflowing on a wildly wrong model):
-            # coefficients without a usable covariance are no answer
-            raise ConvergenceError("oe: the fit's covariance is not finite (the output "
-                                   "sensitivities overflow); the model does not describe "
-                                   "this record")
+        warnings, trusted = self._judge(terms, cov, se, cov_white, sol.status, joint=False)
         if fit_trim:
             trim_se = float(se[nt + 2])
-        warnings: list[str] = []
-        trusted = True
-        if sol.status == 0:
-            trusted = False
-            warnings.append(f"oe: the joint fit stopped at max_nfev={self.max_nfev} "
-                            "evaluations without converging")
-        verdict = assess([t.name for t in terms], cov=cov_white[:nt, :nt])
-        if verdict.confounded:
-            a, b = verdict.pair_names
-            trusted = False
-            warnings.append(f"oe: {a} and {b} are confounded on "
-                            f"this record (correlation {verdict.correlation:+.4f})")
         if bounded and np.any(np.isclose(theta, lower) | np.isclose(theta, upper)):
             warnings.append("oe: a coefficient sits on its sign bound")
             trusted = False
@@ -513,22 +496,7 @@ class OutputError(Estimator):
             cov = (inv @ sum(coloured_middle(J[b], rw[b]) for b in rows) @ inv
                    if covariance == "coloured" else cov_white)
             se = np.sqrt(np.clip(np.diag(cov), 0, None))
-        if not (np.all(np.isfinite(cov)) and np.all(np.isfinite(se))):
-            raise ConvergenceError("oe: the joint fit's covariance is not finite (the output "
-                                   "sensitivities overflow); the model does not describe "
-                                   "these records")
-        warnings: list[str] = []
-        trusted = True
-        if sol.status == 0:
-            trusted = False
-            warnings.append(f"oe: the joint fit stopped at max_nfev={self.max_nfev} "
-                            "evaluations without converging")
-        verdict = assess([t.name for t in terms], cov=cov_white[:nt, :nt])
-        if verdict.confounded:
-            a, b = verdict.pair_names
-            trusted = False
-            warnings.append(f"oe: {a} and {b} are confounded on these records (correlation "
-                            f"{verdict.correlation:+.4f})")
+        warnings, trusted = self._judge(terms, cov, se, cov_white, sol.status, joint=True)
         parts, per_record = [], []
         for k, (label, rec) in enumerate(zip(labels, prepared)):
             a = nt + k * per
@@ -565,6 +533,37 @@ class OutputError(Estimator):
                              + (", coloured-residual corrected" if covariance == "coloured"
                                 else ""))
         return res, parts
+
+    def _judge(self, terms: tuple[Term, ...], cov: np.ndarray, se: np.ndarray,
+               cov_white: np.ndarray, status: int, *, joint: bool) -> tuple[list[str], bool]:
+        """The verdict shared by one record's fit and several records' (``joint``):
+        (warnings, trusted) from the solve's status and the coefficients' covariance.
+
+        A covariance that is not finite (sensitivities overflowing on a wildly wrong
+        model) is refused: coefficients without a usable covariance are no answer. A
+        solve stopped at max_nfev, or two terms confounded by the one identifiability
+        rule (on the white covariance, whatever ``covariance`` reports), is untrusted.
+        """
+        nt = len(terms)
+        fit, where = ("the joint fit's", "these records") if joint else ("the fit's",
+                                                                        "this record")
+        if not (np.all(np.isfinite(cov)) and np.all(np.isfinite(se))):
+            raise ConvergenceError(f"oe: {fit} covariance is not finite (the output "
+                                   "sensitivities overflow); the model does not describe "
+                                   f"{where}")
+        warnings: list[str] = []
+        trusted = True
+        if status == 0:
+            trusted = False
+            warnings.append(f"oe: the joint fit stopped at max_nfev={self.max_nfev} "
+                            "evaluations without converging")
+        verdict = assess([t.name for t in terms], cov=cov_white[:nt, :nt])
+        if verdict.confounded:
+            a, b = verdict.pair_names
+            trusted = False
+            warnings.append(f"oe: {a} and {b} are confounded on {where} (correlation "
+                            f"{verdict.correlation:+.4f})")
+        return warnings, trusted
 
 
 #: simulations a whole fit may run, in units of max_nfev (one least-squares solve's cap):
