@@ -263,14 +263,9 @@ class FourierRegression(Estimator):
         noise_mode = "white"
         band_noise = None
         for _ in range(self.iterations if self.weighting else 0):
-            H = _linear_part(w, theta, i_chi, i_dot)
-            wt = 1.0 / np.maximum(np.abs(H) ** 2, (H_FLOOR * tr["omega0"] ** 2) ** 2)
-            resid = y - full @ theta
-            if self.noise != "white":
-                band_noise = _band_noise(resid * np.sqrt(wt), band_of)
-                if self.noise == "coloured" or _is_coloured(band_noise, band_of):
-                    noise_mode = "coloured"
-                    wt = wt / band_noise[band_of]
+            wt, band_noise, coloured, _ = self._weights(tr, full, theta, band_of, i_chi, i_dot)
+            if coloured:
+                noise_mode = "coloured"
             sw = np.sqrt(np.concatenate((wt, wt)))
             theta = _lstsq(Ar * sw[:, None], yr * sw)
         sw = np.sqrt(np.concatenate((wt, wt)))
@@ -281,12 +276,7 @@ class FourierRegression(Estimator):
             # so its uncertainty enters their covariance (variable projection)
             g = -(tr["trim_columns"] @ theta[:p]) - (w**2) * tr["X_one"]
             Ar = np.column_stack((Ar, np.concatenate((g.real, g.imag))))
-        Aw = Ar * sw[:, None]
-        dof = max(Aw.shape[0] - Aw.shape[1], 1)
-        s2 = float(rw @ rw) / dof
-        cov_full = s2 * _inv_normal(Aw)
-        cov = cov_full[:p, :p]
-        se = np.sqrt(np.clip(np.diag(cov), 0, None))
+        cov_full, cov, se = _covariance(Ar * sw[:, None], rw, p)
         diag: dict[str, Any] = {"n_frequencies": int(w.size), "omega0": tr["omega0"],
                                 "bands": list(bands), "weighting": self.weighting,
                                 "weights": "band noise spectrum" if noise_mode == "coloured"
@@ -310,6 +300,27 @@ class FourierRegression(Estimator):
                               bse_kind="weighted least squares in the frequency domain"
                               + (" (coloured-noise weights)" if noise_mode == "coloured" else ""))
 
+
+    def _weights(self, tr: dict[str, Any], full: np.ndarray, theta: np.ndarray,
+                 band_of: np.ndarray, i_chi: int | None,
+                 i_dot: int | None) -> tuple[np.ndarray, np.ndarray | None, bool, np.ndarray]:
+        """One record's frequency weights 1 / (|H(w)|^2 S(w)) at the estimate ``theta``
+        (the shared coefficients, then that record's end terms c0, c1).
+
+        Returns (weights, band noise levels or None where ``noise="white"``, whether the
+        noise was taken as coloured, the unweighted complex residuals).
+        """
+        H = _linear_part(tr["w"], theta, i_chi, i_dot)
+        wt = 1.0 / np.maximum(np.abs(H) ** 2, (H_FLOOR * tr["omega0"] ** 2) ** 2)
+        resid = tr["y"] - full @ theta
+        level = None
+        coloured = False
+        if self.noise != "white":
+            level = _band_noise(resid * np.sqrt(wt), band_of)
+            if self.noise == "coloured" or _is_coloured(level, band_of):
+                coloured = True
+                wt = wt / level[band_of]
+        return wt, level, coloured, resid
 
     def _fit_records(self, prepared: list[PreparedRecord], terms: tuple[Term, ...],
                      labels: list[str]) -> tuple[Identification, list[JointPart]]:
@@ -350,15 +361,10 @@ class FourierRegression(Estimator):
         modes = ["white"] * k
         for _ in range(self.iterations if self.weighting else 0):
             for j, tr in enumerate(trs):
-                w = tr["w"]
-                H = _linear_part(w, theta, i_chi, i_dot)
-                wt = 1.0 / np.maximum(np.abs(H) ** 2, (H_FLOOR * tr["omega0"] ** 2) ** 2)
-                resid = tr["y"] - fulls[j] @ own(theta, j)
-                if self.noise != "white":
-                    level = _band_noise(resid * np.sqrt(wt), band_of[j])
-                    if self.noise == "coloured" or _is_coloured(level, band_of[j]):
-                        modes[j] = "coloured"
-                        wt = wt / level[band_of[j]]
+                wt, _, coloured, resid = self._weights(tr, fulls[j], own(theta, j), band_of[j],
+                                                       i_chi, i_dot)
+                if coloured:
+                    modes[j] = "coloured"
                 # the record's own noise level: the weighted residual variance
                 wts[j] = wt / max(float(np.mean(np.abs(resid) ** 2 * wt)), 1e-300)
             sw = np.sqrt(np.concatenate([np.concatenate((wt, wt)) for wt in wts]))
@@ -374,12 +380,7 @@ class FourierRegression(Estimator):
                 col[_real_slices(trs)[j]] = np.concatenate((g.real, g.imag))
                 extra.append(col)
         A_all = np.column_stack([Ar, *extra]) if extra else Ar
-        Aw = A_all * sw[:, None]
-        dof = max(Aw.shape[0] - Aw.shape[1], 1)
-        s2 = float(rw @ rw) / dof
-        cov_full = s2 * _inv_normal(Aw)
-        cov = cov_full[:p, :p]
-        se = np.sqrt(np.clip(np.diag(cov), 0, None))
+        _, cov, se = _covariance(A_all * sw[:, None], rw, p)
         diag: dict[str, Any] = {"n_frequencies": int(sum(tr["w"].size for tr in trs)),
                                 "omega0": [tr["omega0"] for tr in trs], "bands": list(bands),
                                 "weighting": self.weighting, "weights": modes,
@@ -400,6 +401,17 @@ class FourierRegression(Estimator):
                              bse_kind=f"weighted least squares in the frequency domain over "
                              f"{k} records, each weighted by its own residual level")
         return res, [JointPart(trim=tr["trim"]) for tr in trs]
+
+
+def _covariance(Aw: np.ndarray, rw: np.ndarray,
+                p: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(full covariance, the coefficients' p x p block, their standard errors) of the
+    weighted real regression ``Aw`` with weighted residuals ``rw``: s^2 (Aw'Aw)^-1."""
+    dof = max(Aw.shape[0] - Aw.shape[1], 1)
+    s2 = float(rw @ rw) / dof
+    cov_full = s2 * _inv_normal(Aw)
+    cov = cov_full[:p, :p]
+    return cov_full, cov, np.sqrt(np.clip(np.diag(cov), 0, None))
 
 
 def _real_slices(trs: list[dict[str, Any]]) -> list[slice]:
