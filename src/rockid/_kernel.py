@@ -601,37 +601,10 @@ def _extrema(c, E, x0, v0, t0, t1, theta, rho_floor, xk, vk, stop_abs, ext_t, ex
 
     Stops early when |x| > stop_abs (status 1), the arrays are full (status 2) or
     after ``max_steps`` steps when it is > 0 (status 3: a model too stiff to follow).
+    :func:`_free_run` without sensitivities or zero crossings.
     """
-    z = np.array([x0, v0])
-    K = np.empty((12, 2))
-    g = np.empty(max(c.size, 1))
-    P = np.empty((4, _pmax(E) + 1))
-    tmp = np.empty(2)
-    z1 = np.empty(2)
-    zs = np.empty(2)
-    no_kind = np.empty(0, dtype=np.int64)
-    no_z = np.empty((0, 2))
-    t = t0
-    n_ext = 0
-    status = 0
-    steps = 0
-    while t < t1:
-        steps += 1
-        if max_steps > 0 and steps > max_steps:
-            status = 3
-            break
-        rho = max(_rho(c, E, z[0], z[1], 0.0, g), rho_floor, 1e-6)
-        h = min(theta / rho, t1 - t)
-        n_ext = _advance(z, t, h, 0.0, 0.0, c, E, 0, xk, vk, True, ext_t, ext_x, n_ext,
-                         K, g, P, tmp, z1, zs, False, no_kind, no_z)
-        t += h
-        if not abs(z[0]) <= stop_abs:
-            status = 1
-            break
-        if n_ext >= ext_t.size:
-            status = 2
-            break
-    return n_ext, z[0], z[1], t, status
+    return _free_run(c, E, x0, v0, t0, t1, theta, rho_floor, xk, vk, stop_abs, 0, False,
+                     ext_t, ext_x, np.empty(0, dtype=np.int64), np.empty((0, 2)), max_steps)
 
 
 @nb.njit(cache=True)
@@ -645,6 +618,22 @@ def _events(c, E, x0, v0, t0, t1, theta, rho_floor, xk, vk, stop_abs, npar, ev_t
     ``ev_z`` (the state vector z = (x, v, s_x, s_v) at the event). Stops when |x| >
     stop_abs (status 1), the arrays are full (status 2: the asked-for events) or
     after ``max_steps`` steps when > 0 (status 3).
+    """
+    n_ev, _, _, t, status = _free_run(c, E, x0, v0, t0, t1, theta, rho_floor, xk, vk,
+                                      stop_abs, npar, True, ev_t, ev_x, ev_kind, ev_z,
+                                      max_steps)
+    return n_ev, t, status
+
+
+@nb.njit(cache=True)
+def _free_run(c, E, x0, v0, t0, t1, theta, rho_floor, xk, vk, stop_abs, npar, want_zero,
+              ev_t, ev_x, ev_kind, ev_z, max_steps):
+    """The one free-run event loop of :func:`_extrema` and :func:`_events`: steps of
+    theta / rho from (x0, v0) at t0 to t1, every x' = 0 crossing (and x = 0 with
+    ``want_zero``) recorded by :func:`_advance`, the sensitivities integrated alongside
+    when ``npar`` > 0 (``ev_kind`` / ``ev_z`` as :func:`_advance` fills them: pass empty
+    arrays for none). Returns (events, x, x', t reached, status), status as
+    :func:`_events` says.
     """
     nt = c.size
     size = 2 + 2 * npar
@@ -672,7 +661,7 @@ def _events(c, E, x0, v0, t0, t1, theta, rho_floor, xk, vk, stop_abs, npar, ev_t
         rho = max(_rho(c, E, z[0], z[1], 0.0, g), rho_floor, 1e-6)
         h = min(theta / rho, t1 - t)
         n_ev = _advance(z, t, h, 0.0, 0.0, c, E, npar, xk, vk, True, ev_t, ev_x, n_ev,
-                        K, g, P, tmp, z1, zs, True, ev_kind, ev_z)
+                        K, g, P, tmp, z1, zs, want_zero, ev_kind, ev_z)
         t += h
         # sensitivities flushed to zero as _simulate does (no subnormal arithmetic); not
         # the state, whose +-1e-300 just past a kink tells the next step its side
@@ -685,7 +674,7 @@ def _events(c, E, x0, v0, t0, t1, theta, rho_floor, xk, vk, stop_abs, npar, ev_t
         if n_ev >= ev_t.size:
             status = 2
             break
-    return n_ev, t, status
+    return n_ev, z[0], z[1], t, status
 
 
 @nb.njit(cache=True)
