@@ -807,13 +807,7 @@ def _oe_arbiter(sel: Selection, record: RollRecord, f_in: float, min_share: floa
                              + "; ".join(misfit) if misfit else None,
                              "summary": f"oe's free simulation of the whole record misses "
                              f"it by {rms:.3g} rad rms; noise {noise:.2g}"}
-        cycle = holds_cycle(prepared, RollModel(model, list(res.coefficients), trim=res.trim))
-        if cycle is not None:
-            v["holds_cycle"] = cycle["held"]
-            v["summary"] += "; " + cycle["summary"]
-            if not cycle["held"]:
-                v["passed"] = False
-                v["message"] = "; ".join(m for m in (v["message"], cycle["summary"]) if m)
+        _judge_cycle(v, prepared, RollModel(model, list(res.coefficients), trim=res.trim))
         # a record no simulation can judge (noise-dominated, too short) stays so: oe's
         # residual at the noise level says nothing there
         sel.validation = sel.validation if (sel.validation or {}).get("unvalidatable") else v
@@ -925,14 +919,22 @@ def validate(prepared: PreparedRecord, terms: list[str], coefficients: dict[str,
                           + ": it lacks a term the record shows (or this method's "
                           "regression cannot see it); try another method (--method) or more "
                           "candidates")
+    _judge_cycle(out, prepared, model)
+    return out
+
+
+def _judge_cycle(verdict: dict[str, Any], prepared: PreparedRecord, model: Any) -> None:
+    """Add :func:`holds_cycle`'s test to a validation ``verdict`` (in place): its
+    ``holds_cycle`` and summary, and a failure with the reason where the model does not
+    keep the record's limit cycle. A record that ends in no cycle leaves it as it is."""
     cycle = holds_cycle(prepared, model)
     if cycle is not None:
-        out["holds_cycle"] = cycle["held"]
-        out["summary"] += "; " + cycle["summary"]
+        verdict["holds_cycle"] = cycle["held"]
+        verdict["summary"] += "; " + cycle["summary"]
         if not cycle["held"]:
-            out["passed"] = False
-            out["message"] = "; ".join(m for m in (out["message"], cycle["summary"]) if m)
-    return out
+            verdict["passed"] = False
+            verdict["message"] = "; ".join(m for m in (verdict["message"], cycle["summary"])
+                                           if m)
 
 
 def _simulation_miss(prepared: PreparedRecord, terms: list[str], coefficients: list[float],
