@@ -261,13 +261,11 @@ class BTEstimator(Estimator):
         if np.any(A <= 0):
             raise ConvergenceError("bt: the amplitude envelope crosses zero; the record is "
                                    "not an oscillation the method can follow")
-        Adot = env.Adot(t)
-        theta = env.theta(t)
-        omega_obs = env.omega(t) if self.omega_source == "peaks" else np.full(t.size, omega0)
-        mu_env = Adot / A
+        closed = _closed_form_trial(env, t, self.omega_source, omega0, A=A)
+        Adot, theta, omega_obs = closed["Adot"], closed["theta"], closed["omega"]
         step5 = _is_step5(self.C1) and _is_step5(self.C2)
-        C1 = -(omega_obs**2 + mu_env**2) if _is_step5(self.C1) else _coef_on(self.C1, t, t_all)
-        C2 = 2 * mu_env if _is_step5(self.C2) else _coef_on(self.C2, t, t_all)
+        C1 = closed["C1"] if _is_step5(self.C1) else _coef_on(self.C1, t, t_all)
+        C2 = closed["C2"] if _is_step5(self.C2) else _coef_on(self.C2, t, t_all)
         solver = self.solver if self.solver != "auto" else ("closed" if step5 else "dae")
         if solver == "closed" and not step5:
             raise InputError("bt: the closed-form solution holds only for the step-5 C1, C2; "
@@ -275,21 +273,17 @@ class BTEstimator(Estimator):
         diag: dict[str, Any] = {"solver": solver, "noise_std_est": sigma,
                                 "n_extrema": int(ext.n), "omega_spectrum": omega0,
                                 "trim_se": trim_se, "value_std": float(ext.value_std)}
-        if solver == "closed":
-            a, mu, omega = A, mu_env, omega_obs
+        if solver == "closed":  # the step-5 C's: the closed form is the solution
+            sol = closed
         else:
             a, theta, mu, omega, dae_diag = _solve_dae(t, env, C1, C2, theta[0], omega_obs,
                                                        self.rtol, self.atol)
             diag.update(dae_diag)
-        q = a * np.cos(theta)
-        qdot = a * (mu * np.cos(theta) - omega * np.sin(theta))
-        h1 = 2 * mu * omega - C2 * omega
-        h2 = omega**2 - mu**2 + C1 + C2 * mu
-        f = -(a / 2) * (2 * h1 * np.sin(theta) + 2 * h2 * np.cos(theta))  # Eqs. (26), (27), (31)
-        F = C1 * q + C2 * qdot + f
-        return {"t": t, "q": q, "qdot": qdot, "a": a, "mu": mu, "omega": omega, "theta": theta,
-                "A": A, "Adot": Adot, "C1": C1, "C2": C2, "f": f, "F": F, "trim": trim,
-                "envelope": env, "diagnostics": diag}
+            sol = {"a": a, "theta": theta, "mu": mu, "omega": omega,
+                   **_forcing(a, theta, mu, omega, C1, C2)}
+        return {"t": t, **{k: sol[k] for k in ("q", "qdot", "a", "mu", "omega", "theta")},
+                "A": A, "Adot": Adot, "C1": C1, "C2": C2, "f": sol["f"], "F": sol["F"],
+                "trim": trim, "envelope": env, "diagnostics": diag}
 
     def build_regression(self, prepared: PreparedRecord, terms: tuple[Term, ...]) -> Regression:
         """Step 7's regression F = X D on the trial solution (``info``: the trial).
@@ -655,24 +649,46 @@ def _bootstrap(terms: tuple[Term, ...], tr: dict[str, Any], regressors: str, ome
         pert = replace(ext, t=ext.t + dtk, x=(ext.x + dx) * factor)
         env = envelope(pert, correct_phase=False)
         lo, hi = max(env.t0, t_all[0]), min(env.t1, t_all[-1])
-        t = np.linspace(lo, hi, DRAW_SAMPLES)
-        A = env.A(t)
-        Adot = env.Adot(t)
-        theta = env.theta(t)
-        om = env.omega(t) if omega_source == "peaks" else np.full(t.size, omega_const)
-        mu = Adot / A
-        C1 = -(om**2 + mu**2)
-        C2 = 2 * mu
-        h1 = 2 * mu * om - C2 * om
-        h2 = om**2 - mu**2 + C1 + C2 * mu
-        q = A * np.cos(theta)
-        qdot = A * (mu * np.cos(theta) - om * np.sin(theta))
-        f = -A * (h1 * np.sin(theta) + h2 * np.cos(theta))  # Eq. (31)
-        F = C1 * q + C2 * qdot + f
-        X = _regressors(terms, {"q": q, "qdot": qdot, "a": A, "omega": om, "mu": mu},
-                        regressors)
-        draws[k], *_ = np.linalg.lstsq(X, F, rcond=None)
+        trial = _closed_form_trial(env, np.linspace(lo, hi, DRAW_SAMPLES), omega_source,
+                                   omega_const)
+        X = _regressors(terms, trial, regressors)
+        draws[k], *_ = np.linalg.lstsq(X, trial["F"], rcond=None)
     return draws
+
+
+def _closed_form_trial(env: Envelope, t: np.ndarray, omega_source: str, omega0: float, *,
+                       A: np.ndarray | None = None) -> dict[str, Any]:
+    """Steps 2-6 in closed form on the times ``t``: the step-5 C's and the exact solution
+    of Eqs. (28)-(29) they give (findings §1), the trial solution and its forcing.
+
+    A(t), Adot, theta and omega from the envelope's splines (omega the constant
+    ``omega0`` unless ``omega_source`` is ``"peaks"``); a = A, mu = Adot / A,
+    C1 = -(omega^2 + mu^2), C2 = 2 mu, then :func:`_forcing`. ``A``: the envelope
+    already read on ``t`` (the caller's check of it). The one home of the arithmetic
+    that :meth:`BTEstimator.trial` and the bootstrap's draws share.
+    """
+    A = env.A(t) if A is None else A
+    Adot = env.Adot(t)
+    theta = env.theta(t)
+    omega = env.omega(t) if omega_source == "peaks" else np.full(t.size, omega0)
+    mu = Adot / A
+    C1 = -(omega**2 + mu**2)
+    C2 = 2 * mu
+    return {"A": A, "Adot": Adot, "a": A, "theta": theta, "omega": omega, "mu": mu,
+            "C1": C1, "C2": C2, **_forcing(A, theta, mu, omega, C1, C2)}
+
+
+def _forcing(a: np.ndarray, theta: np.ndarray, mu: np.ndarray, omega: np.ndarray,
+             C1: np.ndarray, C2: np.ndarray) -> dict[str, np.ndarray]:
+    """The trial solution q = a cos(theta), q' = a (mu cos - omega sin) (Eqs. 26, 27) and
+    the forcing function: f from Eq. (31), F = C1 q + C2 q' + f."""
+    cos, sin = np.cos(theta), np.sin(theta)
+    q = a * cos
+    qdot = a * (mu * cos - omega * sin)
+    h1 = 2 * mu * omega - C2 * omega
+    h2 = omega**2 - mu**2 + C1 + C2 * mu
+    f = -a * (h1 * sin + h2 * cos)  # Eq. (31)
+    return {"q": q, "qdot": qdot, "f": f, "F": C1 * q + C2 * qdot + f}
 
 
 def _self_check(terms: tuple[Term, ...], coef: np.ndarray, tr: dict[str, Any]) -> dict[str, Any]:
