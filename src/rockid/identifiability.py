@@ -114,6 +114,16 @@ class Identifiability:
     def pair_names(self) -> tuple[str, str] | None:
         return None if self.pair is None else (self.names[self.pair[0]], self.names[self.pair[1]])
 
+    def warning(self, method: str, where: str = "this record") -> str | None:
+        """The warning of a confounded pair (None when not confounded), one wording for
+        every estimator that judges its covariance: ``"oe: chi and chi^3 are confounded
+        on this record (correlation +0.9991)"``."""
+        if not self.confounded or self.pair is None:
+            return None
+        a, b = self.pair_names
+        return (f"{method}: {a} and {b} are confounded on {where} (correlation "
+                f"{self.correlation:+.4f})")
+
     def max_correlation(self) -> dict[str, Any] | None:
         """The diagnostics entry ``max_correlation``: the pair and the value."""
         if self.pair is None:

@@ -542,12 +542,10 @@ class _Problem:
         if not best.converged:
             trusted = False
             warnings.append(f"fem: the likelihood optimisation did not converge: {best.why}")
-        verdict = assess([t.name for t in self.terms], cov=cov[:nt, :nt])
-        if verdict.confounded:
-            a, b = verdict.pair_names
+        why = assess([t.name for t in self.terms], cov=cov[:nt, :nt]).warning("fem")
+        if why:
             trusted = False
-            warnings.append(f"fem: {a} and {b} are confounded on this record (correlation "
-                            f"{verdict.correlation:+.4f})")
+            warnings.append(why)
         names = [t.name for t in self.terms]
         if "chi" in names and self.record.oscillates and c[names.index("chi")] >= 0:
             trusted = False

@@ -557,12 +557,10 @@ class OutputError(Estimator):
             trusted = False
             warnings.append(f"oe: the joint fit stopped at max_nfev={self.max_nfev} "
                             "evaluations without converging")
-        verdict = assess([t.name for t in terms], cov=cov_white[:nt, :nt])
-        if verdict.confounded:
-            a, b = verdict.pair_names
+        why = assess([t.name for t in terms], cov=cov_white[:nt, :nt]).warning("oe", where)
+        if why:
             trusted = False
-            warnings.append(f"oe: {a} and {b} are confounded on {where} (correlation "
-                            f"{verdict.correlation:+.4f})")
+            warnings.append(why)
         return warnings, trusted
 
 
