@@ -57,6 +57,7 @@ from typing import Any
 
 import numpy as np
 
+from ..drift import drift_message, drift_test
 from ..errors import ConvergenceError, IdentifiabilityError, InputError, RecordError, RockidError
 from ..identifiability import CONDITION_LIMIT, SEPARABLE_LIMIT, assess, condition_number
 from ..prepare import PreparedRecord, prepare
@@ -477,6 +478,18 @@ class BTEstimator(Estimator):
                             f"misses the measured extrema and zero crossings ({check['reason']})"
                             "; the noise explains less: the terms do not describe this record "
                             "(another structure, a second mode, unsteady forcing)")
+        if not clean and fit.jac is not None:
+            # the residuals' drift (process noise, a slowly varying condition)
+            # values and slopes alternate in sign along the record: an amplitude drift
+            # is smooth in their magnitudes
+            signs = np.where(np.isin(fit.kinds, (1, 3)), np.repeat(np.sign(fit.pred[:, 1]), 2),
+                             1.0)
+            test = drift_test(fit.resid, fit.jac, fit.kinds, _FEATURE_KINDS, signs)
+            if test is not None:
+                check["drift"] = test.as_dict()
+                if test.drifts:
+                    trusted = False
+                    warnings.append(drift_message("bt", test))
         diag.update({
             "order": "exact", "n_features": int(d.shape[0]), "iterations": fit.iterations,
             "rereadings": fit.corrections, "rereading_contraction": fit.contraction,
@@ -511,6 +524,11 @@ class BTEstimator(Estimator):
 
 
 # -- helpers -------------------------------------------------------------------------
+#: the exact map's feature kinds (``MapFit.kinds``), named for the drift test's reason
+_FEATURE_KINDS = {0: "extremum time", 1: "extremum amplitude", 2: "crossing time",
+                  3: "crossing slope"}
+
+
 def _regressors(terms: tuple[Term, ...], tr: dict[str, Any], kind: str) -> np.ndarray:
     """Eq. (32)'s regressors on the trial solution: first harmonics or literal terms."""
     if kind == "harmonic":

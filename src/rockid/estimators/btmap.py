@@ -296,6 +296,9 @@ class MapFit:
     pred: np.ndarray  # (k, 2) the identified model's
     W: np.ndarray  # (k, 2, 2) their whitening (inverse Cholesky of the covariance / sigma)
     contraction: float = 0.0  # the re-reading's feedback (:func:`contraction`)
+    #: (n, p) the whitened Jacobian of ``resid`` at the solution (its hat matrix is what
+    #: the fit absorbs; :func:`rockid.drift.drift_test`)
+    jac: np.ndarray | None = None
 
     @property
     def fitted(self) -> np.ndarray:
@@ -478,8 +481,12 @@ def fit_map(terms: tuple[Term, ...], feats: Features, start: np.ndarray, sigma: 
     kinds[1::2] = 1
     ev_kind = np.r_[1, np.arange(2 * m - 2) % 2 == 1].astype(int)  # 1 extremum, 0 crossing
     kinds = np.where(np.repeat(ev_kind, 2) == 1, kinds, kinds + 2)
+    # P, the features and W are those of the last Gauss-Newton (a re-reading after it
+    # either failed, leaving them, or was followed by another fit)
+    jac = _rJ_plain(P, meas_t, meas_v, W)[1]
     return MapFit(theta, info, resid, kinds, total_it, True, passes,
-                  np.stack([meas_t, meas_v], axis=1), np.stack([P[0], P[1]], axis=1), W, lam)
+                  np.stack([meas_t, meas_v], axis=1), np.stack([P[0], P[1]], axis=1), W, lam,
+                  jac)
 
 
 #: a pass's move below this many standard errors is under the Gauss–Newton's own
@@ -759,17 +766,9 @@ def _shaped_features(terms, E, theta, feats: Features, t: np.ndarray, y: np.ndar
     for win, ev_t, ev_v, sl in ((feats.e_win.win, ex_t, ex_x, slice(0, None, 2)),
                                 (feats.c_win.win, cr_t, cr_s, slice(1, None, 2))):
         bx, bv = xs[win], vs[win]
-        d = y[win] - bx
-        a11 = np.sum(bx * bx, axis=1)
-        a12 = np.sum(bx * bv, axis=1)
-        a22 = np.sum(bv * bv, axis=1)
-        det = a11 * a22 - a12**2
+        alpha, beta, (a11, a12, a22, det) = local_solution_fit(bx, bv, y[win] - bx)
         if not np.all(det > 0):
             return None
-        g1 = np.sum(bx * d, axis=1)
-        g2 = np.sum(bv * d, axis=1)
-        alpha = (a22 * g1 - a12 * g2) / det
-        beta = (a11 * g2 - a12 * g1) / det
         out_t[sl] = ev_t - beta
         out_v[sl] = ev_v * (1 + alpha)
         # (alpha, beta) covariance / sigma^2 = inv(B^T B); (t, value) = (-beta, v alpha)
@@ -778,6 +777,29 @@ def _shaped_features(terms, E, theta, feats: Features, t: np.ndarray, y: np.ndar
         cov[sl, 1, 1] = ev_v**2 * c_aa
         cov[sl, 0, 1] = cov[sl, 1, 0] = -ev_v * c_ab
     return out_t, out_v, cov
+
+
+def local_solution_fit(bx: np.ndarray, bv: np.ndarray, d: np.ndarray):
+    """Per window, d ~ alpha x_model + beta x'_model by least squares (the local
+    solution's two freedoms: a change of amplitude and a shift in time).
+
+    ``bx``, ``bv``: (k, w) the model's samples on k windows; ``d``: (k, w) or (k, w, p)
+    (p sequences at once). Returns (alpha, beta, (a11, a12, a22, det)), B^T B =
+    [[a11, a12], [a12, a22]] of B = [x, x'] per window; alpha and beta have d's
+    trailing shape. Where det <= 0 (a window without an oscillation) the
+    coefficients are not finite; the caller checks det.
+    """
+    a11 = np.sum(bx * bx, axis=1)
+    a12 = np.sum(bx * bv, axis=1)
+    a22 = np.sum(bv * bv, axis=1)
+    det = a11 * a22 - a12**2
+    g1 = np.einsum("kw,kw...->k...", bx, d)
+    g2 = np.einsum("kw,kw...->k...", bv, d)
+    ex = (slice(None),) + (None,) * (d.ndim - 2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        alpha = (a22[ex] * g1 - a12[ex] * g2) / det[ex]
+        beta = (a11[ex] * g2 - a12[ex] * g1) / det[ex]
+    return alpha, beta, (a11, a12, a22, det)
 
 
 def misfit_allowance(n: int) -> float:
