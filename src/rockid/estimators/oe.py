@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from ..checks import count
+from ..drift import demodulated_drift, drift_message
 from ..errors import ConvergenceError, InputError, RecordError
 from ..identifiability import assess
 from ..prepare import PreparedRecord
@@ -174,7 +175,8 @@ class OutputError(Estimator):
                 if fit_trim:  # d(x + trim)/d trim = 1
                     S = np.column_stack((S, np.ones(m)))
                 off = float(th[nt + 2]) if fit_trim else trim
-                cache.update(key=key, xs=traj.x + off, S=S)  # xs is chi: trim included
+                # xs is chi: trim included; vs its rate (the drift test's demodulation)
+                cache.update(key=key, xs=traj.x + off, vs=traj.v, S=S)
                 cache["runs"] += 1
             return cache["xs"], cache["S"]
 
@@ -287,6 +289,7 @@ class OutputError(Estimator):
         if sol.status <= 0 or not np.all(np.isfinite(theta)):
             raise ConvergenceError(f"oe: least squares did not converge ({sol.message})")
         xs, S = simulate(theta, n)
+        vs = cache["vs"]
         resid = chi - xs
         if not np.all(np.isfinite(resid)):
             raise ConvergenceError("oe: the fitted model diverges on the record")
@@ -354,6 +357,17 @@ class OutputError(Estimator):
         for why in misfit_reasons(terms, theta[:nt], record, rms, sigma):
             warnings.append(why)
             trusted = False
+        drift = None
+        if sigma > INTEGRATOR_FLOOR * float(np.ptp(chi)) and record.omega0 > 0:
+            # one free run fitted to the whole record: does its residual drift (process
+            # noise), which the sensor-noise standard errors do not know?
+            test = demodulated_drift(resid, S, xs - trim, vs,
+                                     int(round(math.pi / record.omega0 / dt)))
+            if test is not None:
+                drift = test.as_dict()
+                if test.drifts:
+                    trusted = False
+                    warnings.append(drift_message("oe", test))
         diag = {"stages": stages, "nfev": nfev, "n_samples": n, "attempts": len(tries),
                 "rms": rms, "sigma_est": math.sqrt(s2),
                 "x0": float(theta[nt]), "v0": float(theta[nt + 1]),
@@ -367,7 +381,7 @@ class OutputError(Estimator):
                 "std_errors_white": {t.name: float(s) for t, s in
                                      zip(terms, np.sqrt(np.diag(cov_white)[:nt]))},
                 "covariance": covariance, "input_hold": hold,
-                "linear_hold_loss": hold_loss}
+                "linear_hold_loss": hold_loss, "drift": drift}
         return Identification(self.name, terms, theta[:nt], std_errors=se[:nt],
                               cov=cov[:nt, :nt], trim=trim, diagnostics=diag, warnings=warnings,
                               trusted=trusted, nobs=n, resid=resid, fittedvalues=xs,
@@ -583,6 +597,10 @@ SUBSTEPS_PER_SAMPLE = 50
 #: its input gain comes out 8.5 % low (28 standard errors at 0.005 rad of noise)
 HOLD_LOSS_WARN = 0.02
 
+#: the simulation's own accuracy, as a share of the record's range: a noise level below
+#: it is a noise-free record, whose residual is the integrator's (smooth: no drift test)
+INTEGRATOR_FLOOR = 1e-6
+
 #: residual rms beyond this many times the record's (white, 8th-difference) noise level
 #: is a misfit. Measured on delta80 growth records, noise 1 % of the amplitude, correct
 #: terms: white 0.93-0.98, AR(1) phi 0.9 3.4-4.1, phi 0.97 5.5-8.1 (phi 0.99: 8.7-13.9,
@@ -601,7 +619,7 @@ def misfit_reasons(terms: tuple[Term, ...], coefs: np.ndarray, record: PreparedR
         why.append(f"oe: the stiffness chi = {coefs[names.index('chi')]:+.4g} is not "
                    "restoring, yet the record oscillates: the fit has run off; try another "
                    "start or fewer terms")
-    floor = 1e-6 * float(np.ptp(record.chi))  # noise-free records: the integrator's floor
+    floor = INTEGRATOR_FLOOR * float(np.ptp(record.chi))  # noise-free records
     if rms > MISFIT_FACTOR * max(sigma, floor):
         why.append(f"oe: the residual rms {rms:.3g} is {rms / max(sigma, floor):.0f}x the "
                    f"noise level {sigma:.3g}: the model misses the record (a missing term, "
