@@ -114,3 +114,16 @@ def test_sensor_noise_records_stay_trusted_and_p_not_piled_at_zero(method):
     assert np.all(ps >= DRIFT_LEVEL)
     assert kstest(ps, "uniform").pvalue > 1e-3
     assert np.sum(ps < 0.05) <= binom.ppf(0.999, ps.size, 0.05)
+
+
+def test_joint_oe_fit_refuses_a_drifting_record_and_names_it():
+    """oe over two records (the shared coefficients absorb from both): two sensor-noise
+    records stay trusted; a process-noise record beside one is refused by name."""
+    clean = [make_record(CASE, process(0.0, 0.005), s)[0] for s in (0, 1)]
+    res = get_estimator("oe", terms=TERMS).fit_records(clean).result_
+    assert res.trusted and res.diagnostics["drift"]["p"] >= DRIFT_LEVEL
+    mixed = [clean[0], make_record(CASE, process(0.03, 0.005), 7)[0]]
+    res = get_estimator("oe", terms=TERMS).fit_records(mixed).result_
+    assert not res.trusted
+    why = [w for w in res.warnings if "drift" in w]
+    assert why and "record 2" in why[0] and "use fem" in why[0]

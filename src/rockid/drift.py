@@ -159,16 +159,44 @@ def drift_message(method: str, test: DriftTest) -> str:
     return (f"{method}: the residuals of the single free run drift (the {g} wanders: "
             f"low-frequency power {test.F:.3g}x the rest's on {test.dof} modes, F-test p = "
             f"{test.p:.2g}; the {g} alone {tg / max(dg, 1):.3g}x on {dg}): process noise or "
-            "a slowly varying condition; the standard errors assume measurement noise only: "
-            "use fem")
+            "a slowly varying condition (a term the model lacks does this too: see the "
+            "adequacy verdict); the standard errors assume measurement noise only: use fem")
 
 
 #: the demodulated components of a sample residual (:func:`demodulated_drift`)
 _COMPONENTS = {0: "amplitude", 1: "phase"}
 
 
-def demodulated_drift(resid: np.ndarray, S: np.ndarray, x_model: np.ndarray,
-                      v_model: np.ndarray, half: int) -> DriftTest | None:
+def _demodulate(resid: np.ndarray, S: np.ndarray, x_model: np.ndarray, v_model: np.ndarray,
+                half: int) -> np.ndarray | None:
+    """(2k, 1 + p): per half-cycle window the whitened (amplitude, phase) pair of the
+    residual (column 0) and of each column of S, windows in turn; None where a window
+    holds no oscillation or the record fewer than 8 windows."""
+    from .estimators.btmap import local_solution_fit
+
+    n = resid.size
+    k = n // max(int(half), 2)
+    if k < 8:
+        return None
+    w = n // k
+    sl = slice(0, k * w)
+    bx = x_model[sl].reshape(k, w)
+    bv = v_model[sl].reshape(k, w)
+    d = np.column_stack([resid, S])[sl].reshape(k, w, 1 + S.shape[1])
+    alpha, beta, (a11, a12, a22, det) = local_solution_fit(bx, bv, d)
+    if not np.all(det > 1e-12 * a11 * a22):
+        return None
+    # L^T (alpha, beta), B^T B = L L^T: the projections on x / |x| and on the part of x'
+    # orthogonal to x, normalised
+    w1 = (a11[:, None] * alpha + a12[:, None] * beta) / np.sqrt(a11)[:, None]
+    w2 = np.sqrt(det / a11)[:, None] * beta
+    seq = np.empty((2 * k, d.shape[2]))
+    seq[0::2] = w1
+    seq[1::2] = w2
+    return seq if np.all(np.isfinite(seq)) else None
+
+
+def demodulated_drift(resid, S, x_model, v_model, half, labels=None) -> DriftTest | None:
     """The drift test of a residual on the samples (``oe``), demodulated per half-cycle.
 
     The record is tiled into windows of ``half`` samples (a half-period); in each,
@@ -181,32 +209,22 @@ def demodulated_drift(resid: np.ndarray, S: np.ndarray, x_model: np.ndarray,
     windowed fit of each column of the sensitivity matrix ``S`` gives G, what the
     fit absorbs of that sequence; the rest of the residual's projection is outside
     span(G) exactly, so :func:`drift_test` on it has its F null distribution.
-    None where a window holds no oscillation or the record fewer than 8 windows.
-    """
-    from .estimators.btmap import local_solution_fit
 
-    n = resid.size
-    k = n // max(int(half), 2)
-    if k < 8:
-        return None
-    w = n // k
-    sl = slice(0, k * w)
-    shape = (k, w)
-    bx = x_model[sl].reshape(shape)
-    bv = v_model[sl].reshape(shape)
-    d = np.column_stack([resid, S])[sl].reshape(k, w, 1 + S.shape[1])
-    alpha, beta, (a11, a12, a22, det) = local_solution_fit(bx, bv, d)
-    if not np.all(det > 1e-12 * a11 * a22):
-        return None
-    # L^T (alpha, beta), B^T B = L L^T: the projections on x / |x| and on the part of x'
-    # orthogonal to x, normalised
-    ra = np.sqrt(a11)[:, None]
-    w1 = (a11[:, None] * alpha + a12[:, None] * beta) / ra
-    w2 = np.sqrt(det / a11)[:, None] * beta
-    seq = np.empty((2 * k, d.shape[2]))
-    seq[0::2] = w1
-    seq[1::2] = w2
-    if not np.all(np.isfinite(seq)):
-        return None
-    groups = np.tile([0, 1], k)
-    return drift_test(seq[:, 0], seq[:, 1:], groups, _COMPONENTS)
+    Several records fitted jointly: each argument a list (one entry a record, the
+    residuals weighted to a common noise scale, S the rows of the joint weighted
+    Jacobian), ``labels`` their names; each record's amplitude and phase are
+    groups of their own. None where a record gives no sequence.
+    """
+    if labels is None:
+        resid, S, x_model, v_model, half = [resid], [S], [x_model], [v_model], [half]
+    seqs, groups, names = [], [], {}
+    for k, args in enumerate(zip(resid, S, x_model, v_model, half)):
+        seq = _demodulate(*args)
+        if seq is None:
+            return None
+        seqs.append(seq)
+        groups.append(np.tile([2 * k, 2 * k + 1], seq.shape[0] // 2))
+        for j, comp in _COMPONENTS.items():
+            names[2 * k + j] = comp if labels is None else f"{labels[k]} {comp}"
+    seq = np.vstack(seqs)
+    return drift_test(seq[:, 0], seq[:, 1:], np.concatenate(groups), names)

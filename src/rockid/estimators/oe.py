@@ -444,7 +444,7 @@ class OutputError(Estimator):
         def simulate(th: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
             key = th.tobytes()
             if cache["key"] != key:
-                xs, rows = [], []
+                xs, vs, rows = [], [], []
                 for k, rec in enumerate(prepared):
                     a = nt + k * per
                     u = None if rec.u is None else np.asarray(rec.u, dtype=float)
@@ -454,13 +454,14 @@ class OutputError(Estimator):
                                              input_hold=holds[k])
                     off = float(th[a + 2]) if fit_trim else fixed_trims[k]
                     xs.append(traj.x + off)
+                    vs.append(traj.v)
                     J = np.zeros((rec.n, th.size))
                     J[:, :nt] = traj.S[:, :nt]
                     J[:, a:a + 2] = traj.S[:, nt:nt + 2]
                     if fit_trim:
                         J[:, a + 2] = 1.0
                     rows.append(J / scale[k])
-                cache.update(key=key, xs=xs, J=np.vstack(rows))
+                cache.update(key=key, xs=xs, vs=vs, J=np.vstack(rows))
             return cache["xs"], cache["J"]
 
         def fun(th: np.ndarray) -> np.ndarray:
@@ -502,6 +503,7 @@ class OutputError(Estimator):
         sol = min(ok, key=lambda sl: (sl.status == 0, float(sl.cost)))
         theta = sol.x
         xs, J = simulate(theta)
+        vs = cache["vs"]
         rw = -fun(theta)  # weighted: (record - model) / its noise
         if not np.all(np.isfinite(rw)):
             raise ConvergenceError("oe: the jointly fitted model diverges on a record")
@@ -560,11 +562,26 @@ class OutputError(Estimator):
                                "rms": rms, "residual_lag1_autocorrelation": lag1[k],
                                "own_fit": None if own[k] is None else
                                dict(zip(own[k].names, map(float, own[k].coefficients)))})
+        drift = None
+        if all(rec.noise > INTEGRATOR_FLOOR * float(np.ptp(rec.chi)) and rec.omega0 > 0
+               for rec in prepared):
+            # the single-record test on every record's weighted residual at once, G the
+            # joint Jacobian's rows (the shared coefficients absorb from all records)
+            test = demodulated_drift([rw[b] for b in rows], [J[b] for b in rows],
+                                     [x - p.trim for x, p in zip(xs, parts)], vs,
+                                     [int(round(math.pi / rec.omega0 / rec.dt))
+                                      for rec in prepared], labels=list(labels))
+            if test is not None:
+                drift = test.as_dict()
+                if test.drifts:
+                    trusted = False
+                    warnings.append(drift_message("oe", test))
         resid_all = np.concatenate([p.resid_chi for p in parts])
         diag = {"nfev": int(sum(sl.nfev for sl in sols)), "attempts": len(sols),
                 "n_samples": int(ntot), "records": per_record, "trim_estimated": fit_trim,
                 "sigma_est_over_noise": math.sqrt(s2), "covariance": covariance,
                 "input_hold": holds[0], "start": "median of the records' own oe fits",
+                "drift": drift,
                 "std_errors_white": {t.name: float(v) for t, v in
                                      zip(terms, np.sqrt(np.diag(cov_white)[:nt]))}}
         res = Identification(self.name, terms, theta[:nt], std_errors=se[:nt],
