@@ -32,6 +32,30 @@ The test (one home for both estimators)
     kappa^2 with chi^2(q): outliers of 0.2 rad (1 %) made the residuals' tails
     heavier than their median scatter says, and 4 of 13 trusted records read
     as drift; the ratio refuses none.)
+
+Signed features
+    An amplitude drift moves a maximum up and the next minimum down: in a
+    sequence of signed values (bt's extremum values and crossing slopes) it
+    alternates. The cosines of those groups are multiplied by the features'
+    signs (``signs``), so the drift is smooth again. Without it the process
+    records bt still trusted were the ones the test missed: their value
+    residuals had lag-1 autocorrelation -0.6 (times +0.6), low modes and the
+    rest both ~40-60x the white level.
+
+Measured (``benchmarks/drift.py``, 20 seeds a cell, level :data:`DRIFT_LEVEL`)
+    Power, delta80 with the process study's forcing (+ 0.005 rad sensor noise),
+    L = 0.03 and 0.1, white and low-pass 0.1 s: bt trusted 5, 6, 3, 2 of 20
+    before (SE/spread 0.04-0.25), 0 after; oe 20, 20, 10, 10 before, 0 after;
+    the largest p over those 80 records 2e-6 (bt) and 7e-4 (oe), medians
+    1e-18 to 1e-28 (bt) and 1e-11 to 1e-15 (oe). K = 6 modes: on the bt
+    records K = 4-8 caught all, K = 2-3 left 1-2 trusted per cell. False
+    alarms, sensor noise only (delta80 growth and decay at 0.001, 0.01, 0.05
+    rad, AR(1) phi 0.9, 1 % outliers of 0.2 rad, trim 0.1 rad, nem25,
+    vanderpol, rayleigh, duffing, elzebda25_abs at 0.01 rad): bt refused 0
+    of 268 trusted results [0-1.4 %], oe 1 of 277 [0.1-2.0 %] (vanderpol, p =
+    6e-4: the nominal 0.1 % rate); process level 0, 20/20 trusted by both,
+    median p 0.5-0.6. Cost: 0.7 ms on bt's 194 features, 0.4 ms on oe's
+    3001 samples.
 """
 
 from __future__ import annotations
