@@ -47,8 +47,9 @@ Measured (``benchmarks/drift.py``, 20 seeds a cell, level :data:`DRIFT_LEVEL`)
     L = 0.03 and 0.1, white and low-pass 0.1 s: bt trusted 5, 6, 3, 2 of 20
     before (SE/spread 0.04-0.25), 0 after; oe 20, 20, 10, 10 before, 0 after;
     the largest p over those 80 records 2e-6 (bt) and 7e-4 (oe), medians
-    1e-18 to 1e-28 (bt) and 1e-11 to 1e-15 (oe). K = 6 modes: on the bt
-    records K = 4-8 caught all, K = 2-3 left 1-2 trusted per cell. False
+    1e-18 to 1e-28 (bt) and 1e-11 to 1e-15 (oe). K = 6 modes: on bt's
+    records of three of these cells K = 4-8 caught all, K = 2-3 left 1-2 trusted per
+    cell. False
     alarms, sensor noise only (delta80 growth and decay at 0.001, 0.01, 0.05
     rad, AR(1) phi 0.9, 1 % outliers of 0.2 rad, trim 0.1 rad, nem25,
     vanderpol, rayleigh, duffing, elzebda25_abs at 0.01 rad): bt refused 0
