@@ -485,8 +485,8 @@ def _bt_row(task: Task) -> dict[str, Any]:
 #: task kinds that time a fit: run alone, after the study's other tasks (run_study)
 TIMED_KINDS = ("bt_speed",)
 #: timed fits per record of the bt study's speed task, after BT_SPEED_WARMUP untimed ones
-BT_SPEED_FITS = 15
-BT_SPEED_WARMUP = 3
+BT_SPEED_FITS = 31
+BT_SPEED_WARMUP = 5
 
 
 def _bt_speed_row(task: Task) -> dict[str, Any]:

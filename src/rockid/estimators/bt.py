@@ -434,10 +434,17 @@ class BTEstimator(Estimator):
                               "or set order=1 (first-order averaging)")
         nt = len(terms)
         try:
-            feats = btmap.read_features(prepared.t, y, ext.t[run], clean)
-            start = np.r_[start_coef, feats.e_x[0], feats.e_t[0]]
-            with np.errstate(all="ignore"):
-                fit = btmap.fit_map(terms, feats, start, sigma, prepared.t, y)
+            # the first reading, then the second way in (btmap.read_features: robust)
+            for robust in (True, False):
+                feats = btmap.read_features(prepared.t, y, ext.t[run], clean, robust)
+                start = np.r_[start_coef, feats.e_x[0], feats.e_t[0]]
+                try:
+                    with np.errstate(all="ignore"):
+                        fit = btmap.fit_map(terms, feats, start, sigma, prepared.t, y)
+                    break
+                except ConvergenceError:
+                    if clean or not robust:  # (a clean record reads both alike)
+                        raise
         except (np.linalg.LinAlgError, ValueError, FloatingPointError, ZeroDivisionError,
                 IndexError) as exc:
             # a degenerate window or information matrix: a refusal, never a traceback

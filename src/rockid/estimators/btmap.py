@@ -172,8 +172,10 @@ class _Windows:
         return z
 
 
-def _read(win: _Windows, y: np.ndarray, z0: np.ndarray, kind: str):
-    """(time, value or slope, covariance per unit variance, value bias per unit variance)."""
+def _read(win: _Windows, y: np.ndarray, z0: np.ndarray, kind: str, guard: bool = True):
+    """(time, value or slope, covariance per unit variance, value bias per unit variance).
+
+    ``guard``: a read the noise has bent carries no weight (below)."""
     c = win.coef(y)
     if kind == "extremum":
         z = win.newton(c, z0, 1)
@@ -206,11 +208,12 @@ def _read(win: _Windows, y: np.ndarray, z0: np.ndarray, kind: str):
     # and its linearised covariance means nothing (a value 160 sd off on a NEM 21.5
     # record). It keeps its place in the event sequence with no weight; the re-reading's
     # model-shaped fits, linear in the samples, read it again
-    bad = np.abs(z) > 1.0
-    if kind == "extremum":
-        bad |= p2 * val >= 0
-    cov[bad] *= NO_INFORMATION
-    bias[bad] = 0.0
+    if guard:
+        bad = np.abs(z) > 1.0
+        if kind == "extremum":
+            bad |= p2 * val >= 0
+        cov[bad] *= NO_INFORMATION
+        bias[bad] = 0.0
     return t, val, cov, bias
 
 
@@ -249,12 +252,18 @@ def regular_run(ext, sigma: float) -> np.ndarray:
     return np.arange(best[0], best[1])
 
 
-def read_features(t: np.ndarray, y: np.ndarray, ext_t: np.ndarray, clean: bool) -> Features:
+def read_features(t: np.ndarray, y: np.ndarray, ext_t: np.ndarray, clean: bool,
+                  robust: bool = True) -> Features:
     """The extrema and crossings of y (= chi - trim) next to the refined extrema ``ext_t``.
 
     Windows: about each extremum and about the midpoint between two, a quarter
     of the shortest half-period apart, so no two share a sample (independent
     errors); 5 samples on a clean record (then the fits interpolate).
+
+    ``robust`` (the first reading): a parabola on 5-sample noisy extremum windows,
+    and no weight for a read the noise has bent (:func:`_read`); ``False``, the
+    quartic everywhere and every read weighted, is the second way in when the
+    first does not converge (each has lost records the other fits).
     """
     n = t.size
     i_e = np.clip(np.searchsorted(t, ext_t), 1, n - 1)
@@ -272,10 +281,11 @@ def read_features(t: np.ndarray, y: np.ndarray, ext_t: np.ndarray, clean: bool) 
     # windows' fit wanders off: 2 of 20 NEM 25 growth records at 0.01 rad, 19 samples a
     # half-cycle). A parabola there is well conditioned, and its shape error only seeds
     # the first pass: the re-reading's model-shaped fits replace these features
-    e_win = _Windows(t, i_e, hw, 4 if clean or hw > 2 else 2)
+    e_win = _Windows(t, i_e, hw, 4 if clean or hw > 2 or not robust else 2)
     c_win = _Windows(t, i_c, hw, 4 if clean else 3)
-    e_t, e_x, e_cov, e_bias = _read(e_win, y, (ext_t - e_win.tc) / e_win.scale, "extremum")
-    c_t, c_s, c_cov, _ = _read(c_win, y, (mid - c_win.tc) / c_win.scale, "crossing")
+    e_t, e_x, e_cov, e_bias = _read(e_win, y, (ext_t - e_win.tc) / e_win.scale, "extremum",
+                                    robust)
+    c_t, c_s, c_cov, _ = _read(c_win, y, (mid - c_win.tc) / c_win.scale, "crossing", robust)
     return Features(e_t, e_x, c_t, c_s, e_cov, c_cov, e_bias, hw, clean, e_win, c_win)
 
 
@@ -411,7 +421,8 @@ def fit_map(terms: tuple[Term, ...], feats: Features, start: np.ndarray, sigma: 
         ridge = 1e-12 * np.einsum("kii->ki", cov)[:, :, None] * np.eye(2)
         return _whiteners(cov + ridge) / sig
 
-    def growing(theta: np.ndarray, first: int, linear: np.ndarray | None = None):
+    def growing(theta: np.ndarray, first: int, linear: np.ndarray | None = None,
+                slip_tol: float = SLIP_TOL):
         """Pass 0 over a growing window from ``first`` extrema (the whole record at
         once when the start's phase holds over it: a tenth of a half-cycle at the
         worst event). The window doubles while the last fit's model still runs
@@ -455,7 +466,7 @@ def fit_map(terms: tuple[Term, ...], feats: Features, start: np.ndarray, sigma: 
             # record's next ones (a cycle slip; a growing record's phase at the cycle
             # hangs on the whole growth); at least one extremum more
             off = np.abs(P[0] - meas_t[:2 * nxt - 1])
-            slip = np.flatnonzero(off > SLIP_TOL * half)
+            slip = np.flatnonzero(off > slip_tol * half)
             if slip.size:
                 held = max(k + 1, int(slip[0] + 1) // 2)
                 if held < nxt:
@@ -464,18 +475,30 @@ def fit_map(terms: tuple[Term, ...], feats: Features, start: np.ndarray, sigma: 
             k = nxt
 
     W = whiten(cov)
-    prior = (theta.copy(), _prior_scale(terms, theta, feats))
-    try:
-        theta, P, info, resid, it = growing(theta, FIRST_STAGE)
-    except ConvergenceError:
-        # the first-order start can be too far off (confounded terms, strong
-        # nonlinearity): start again from the linear model of the first half-cycles
-        # (the nonlinear terms at 0) on a window of a few extrema
-        lin = np.r_[[(t.p, t.q, t.r, t.s, t.m) in ((1, 0, 0, 0, 0), (0, 1, 0, 0, 0))
-                     for t in terms], True, True]
-        start = _linear_start(terms, feats)
+    # the first pass's ways in, tried in turn until one converges on the whole record:
+    # the first-order start, then (it can be too far off: confounded terms, strong
+    # nonlinearity) the linear model of the first half-cycles with the nonlinear terms
+    # at 0, on a window of a few extrema; each with the window held to the events its
+    # model places (SLIP_TOL), then without that hold (on a noisy record the few
+    # extrema it keeps can give a model that runs off before the next one). Only the
+    # way in differs: each ends at the least squares of all the features
+    lin = np.r_[[(t.p, t.q, t.r, t.s, t.m) in ((1, 0, 0, 0, 0), (0, 1, 0, 0, 0))
+                 for t in terms], True, True]
+    first_order = theta.copy()
+    failure: ConvergenceError | None = None
+    for start, first, free, slip_tol in ((first_order, FIRST_STAGE, None, SLIP_TOL),
+                                         (first_order, FIRST_STAGE, None, math.inf),
+                                         (None, 4, lin, SLIP_TOL), (None, 4, lin, math.inf)):
+        if start is None:
+            start = _linear_start(terms, feats)
         prior = (start, _prior_scale(terms, start, feats))
-        theta, P, info, resid, it = growing(start, 4, lin)
+        try:
+            theta, P, info, resid, it = growing(start.copy(), first, free, slip_tol)
+            break
+        except ConvergenceError as exc:
+            failure = exc
+    else:
+        raise failure
     total_it += it
     n_passes = PASSES_CLEAN if feats.clean else PASSES
     moves: list[np.ndarray] = []
