@@ -53,7 +53,7 @@ Measured (``benchmarks/drift.py``, 20 seeds a cell, level :data:`DRIFT_LEVEL`)
     alarms, sensor noise only (delta80 growth and decay at 0.001, 0.01, 0.05
     rad, AR(1) phi 0.9, 1 % outliers of 0.2 rad, trim 0.1 rad, nem25,
     vanderpol, rayleigh, duffing, elzebda25_abs at 0.01 rad): bt refused 0
-    of 268 trusted results [0-1.4 %], oe 1 of 277 [0.1-2.0 %] (vanderpol, p =
+    of 272 trusted results [0-1.4 %], oe 1 of 277 [0.1-2.0 %] (vanderpol, p =
     6e-4: the nominal 0.1 % rate); process level 0, 20/20 trusted by both,
     median p 0.5-0.6. Cost: 0.7 ms on bt's 194 features, 0.4 ms on oe's
     3001 samples.
