@@ -216,6 +216,11 @@ def test_written_out_stages_are_scipys_dop853_tableau():
     from rockid.dynamics import _A, _B, _C, _rk
 
     assert np.array_equal(_A, ref.A[:12, :12]) and np.array_equal(_B, ref.B)
+    # the dense output's extra stages and interpolant (dynamics.simulate(dense=True))
+    from rockid._kernel import _A_EXTRA, _C_EXTRA, _D_DENSE
+
+    assert np.array_equal(_A_EXTRA, ref.A[12:16, :16])
+    assert np.array_equal(_C_EXTRA, ref.C[12:16]) and np.array_equal(_D_DENSE, ref.D)
     assert np.array_equal(_C, ref.C[:12])
     # one step of the kernel's literal-coded stages = the tableau applied by hand
     terms, coef = parse_terms(DUFFING[0]), np.array(DUFFING[1])

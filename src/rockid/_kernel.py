@@ -465,18 +465,38 @@ def _simulate(c, E, t, u, x0, v0, npar, theta, rho_floor, xk, vk, budget):
     return xs, vs, S, diverged
 
 
-# DOP853's dense output (Hairer, Norsett & Wanner; scipy.integrate's coefficients, read
-# from scipy rather than copied): three extra stages (rows 13-15 of the extended tableau,
-# row 12 being the step's end, the next step's first stage) and the 7th-order
-# interpolant's coefficients. Only :func:`_simulate_dense` uses them, four stages a step.
-def _dense_tableau():
-    from scipy.integrate._ivp import dop853_coefficients as ref
-
-    return (np.ascontiguousarray(ref.A[12:16, :16]), np.ascontiguousarray(ref.C[12:16]),
-            np.ascontiguousarray(ref.D))
-
-
-_A_EXTRA, _C_EXTRA, _D_DENSE = _dense_tableau()
+# DOP853's dense output (Hairer, Norsett & Wanner): scipy.integrate's coefficients of the
+# three extra stages (rows 13-15 of the extended tableau; row 12 is the step's end, the
+# next step's first stage) and of the 7th-order interpolant, written out here like _A so
+# that loading the kernel does not import scipy.integrate (tests/test_dynamics.py checks
+# them against scipy's). Only :func:`_simulate_dense` uses them, four stages a step.
+_A_EXTRA = np.zeros((4, 16))
+_A_EXTRA[0, [0, 5, 6, 7, 8, 9, 10, 11]] = _B[[0, 5, 6, 7, 8, 9, 10, 11]]
+_A_EXTRA[1, [0, 6, 7, 8, 9, 10, 11, 12]] = [
+    0.056167502283047954, 0.25350021021662483, -0.2462390374708025, -0.12419142326381637,
+    0.15329179827876568, 0.00820105229563469, 0.007567897660545699, -0.008298]
+_A_EXTRA[2, [0, 5, 6, 7, 10, 11, 12, 13]] = [
+    0.03183464816350214, 0.028300909672366776, 0.053541988307438566, -0.05492374857139099,
+    -0.00010834732869724932, 0.0003825710908356584, -0.00034046500868740456,
+    0.1413124436746325]
+_A_EXTRA[3, [0, 5, 6, 7, 8, 12, 13, 14]] = [
+    -0.42889630158379194, -4.697621415361164, 7.683421196062599, 4.06898981839711,
+    0.3567271874552811, -0.0013990241651590145, 2.9475147891527724, -9.15095847217987]
+_C_EXTRA = np.array([1.0, 0.1, 0.2, 0.7777777777777778])
+_D_DENSE = np.zeros((4, 16))
+_D_DENSE[:, [0, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15]] = [
+    [-8.428938276109013, 0.5667149535193777, -3.0689499459498917, 2.38466765651207,
+     2.117034582445028, -0.871391583777973, 2.2404374302607883, 0.6315787787694688,
+     -0.08899033645133331, 18.148505520854727, -9.194632392478356, -4.436036387594894],
+    [10.427508642579134, 242.28349177525817, 165.20045171727028, -374.5467547226902,
+     -22.113666853125306, 7.733432668472264, -30.674084731089398, -9.332130526430229,
+     15.697238121770845, -31.139403219565178, -9.35292435884448, 35.81684148639408],
+    [19.985053242002433, -387.0373087493518, -189.17813819516758, 527.8081592054236,
+     -11.57390253995963, 6.8812326946963, -1.0006050966910838, 0.7777137798053443,
+     -2.778205752353508, -60.19669523126412, 84.32040550667716, 11.99229113618279],
+    [-25.69393346270375, -154.18974869023643, -231.5293791760455, 357.6391179106141,
+     93.40532418362432, -37.45832313645163, 104.0996495089623, 29.8402934266605,
+     -43.53345659001114, 96.32455395918828, -39.17726167561544, -149.72683625798564]]
 
 
 @nb.njit(cache=True)

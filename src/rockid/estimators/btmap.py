@@ -30,8 +30,13 @@ sensitivities of each event's time and value to (D, x0). Gauss–Newton
   own scatter where the noise is larger than the white-noise level says
   (coloured noise);
 - the fit starts from the first-order estimate and grows its window (the
-  first few half-cycles, then twice as many, warm-started) so that a start a
-  few percent off cannot trap it on a drifted phase.
+  first few half-cycles, then twice as many, warm-started, but never past an
+  event its model misses by a quarter half-cycle) so that a start a few
+  percent off cannot trap it on a drifted phase; where that does not converge
+  it tries the other ways in (:func:`fit_map`), each ending at the least
+  squares of all the features;
+- the model's samples for the re-reading come from one run of the kernel at
+  the map's step, read off its dense output (noisy records).
 
 The self-check is the fit's own residual: the identified model run from the
 first extremum must reproduce every measured extremum and crossing to what
