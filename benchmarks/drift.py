@@ -6,7 +6,7 @@ level at 0 (never refusing), which gives the result without the test ("before") 
 test's p-value; "after" is "before" and p >= :data:`rockid.drift.DRIFT_LEVEL` (the test
 is the estimator's last check and only ever untrusts).
 
-Power: delta80 (Eq. 33) under the process study's forcing (``rockid.bench.studies``:
+Power: delta80 (Eq. 33) under the process study's forcing (``rockid.bench.studies.process``:
 levels 0.03 and 0.1, white and low-pass 0.1 s, 0.005 rad sensor noise), with level 0
 as a null. Per cell: records trusted before and after, and SE/spread of each coefficient
 over the results still trusted (SE the mean reported standard error, spread the sample sd).
@@ -30,7 +30,7 @@ import numpy as np
 from rockid import drift
 from rockid.bench.grid import Variant, builtin_case, make_record, process
 from rockid.bench.scores import wilson
-from rockid.bench.studies import PROCESS_SENSOR, PROCESS_TAU
+from rockid.bench.studies.process import PROCESS_SENSOR, PROCESS_TAU
 from rockid.cases import get_case
 from rockid.estimators import get_estimator
 

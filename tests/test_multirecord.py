@@ -190,7 +190,7 @@ def test_cli_bad_file_is_one_line_exit_2(csvs, capsys):
 
 
 def test_bench_records_joint_scores_the_worst_record(csvs):
-    from rockid.bench import _read_records, _score_records
+    from rockid.bench.studies.grid import _read_records, _score_records
 
     paths, odd = csvs
     terms = "chi,chidot,chidot*|chi|"

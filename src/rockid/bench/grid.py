@@ -31,10 +31,13 @@ from ..errors import InputError
 from ..model import RollModel
 from ..records import RollRecord
 
-__all__ = ["BenchCase", "Variant", "Trial", "default_variants", "quick_variants",
-           "load_cases", "builtin_case", "expand", "make_record", "clean_record", "white",
-           "to_dict", "record_rng", "add_noise", "digest", "check_case_name", "CASE_NAME",
+__all__ = ["DEFAULT_METHODS", "BenchCase", "Variant", "Trial", "default_variants", "quick_variants",
+           "load_cases", "builtin_case", "expand", "base_config", "make_record", "clean_record",
+           "white", "to_dict", "record_rng", "add_noise", "digest", "check_case_name", "CASE_NAME",
            "process", "process_forcing", "process_scale", "process_intensity"]
+
+#: the estimators the grid scores unless told otherwise
+DEFAULT_METHODS = ["bt", "ftr", "oe", "ee", "sindy"]
 
 
 def digest(obj: Any) -> str:
@@ -281,7 +284,8 @@ def expand(cases: list[BenchCase], variants: list[Variant], methods: list[str],
     return trials
 
 
-def _base_config(case: BenchCase, var: Variant) -> tuple[float, float, float, float]:
+def base_config(case: BenchCase, var: Variant) -> tuple[float, float, float, float]:
+    """(dt, t_end, x0, v0) of a case's record under a variant: the variant's where it sets them."""
     return (var.dt or case.dt, var.t_end or case.t_end,
             case.x0 if var.x0 is None else var.x0, case.v0)
 
@@ -291,9 +295,9 @@ _CLEAN: dict[tuple, RollRecord] = {}
 
 def clean_record(case: BenchCase, var: Variant) -> RollRecord:
     """The noise-free record of a case under a variant's sampling (cached per process)."""
-    key = (case, _base_config(case, var))
+    key = (case, base_config(case, var))
     if key not in _CLEAN:
-        dt, t_end, x0, v0 = _base_config(case, var)
+        dt, t_end, x0, v0 = base_config(case, var)
         _CLEAN[key] = case.model.simulate(t_end=t_end, dt=dt, x0=x0, v0=v0)
     return _CLEAN[key]
 
@@ -402,7 +406,7 @@ def _driven_chi(case: BenchCase, var: Variant, clean: RollRecord,
     if model.needs_input:
         raise InputError(f"case '{case.name}' has an input term; the process variant drives "
                          "the model through the input and needs a free model")
-    dt, _, x0, v0 = _base_config(case, var)
+    dt, _, x0, v0 = base_config(case, var)
     w = process_forcing(case, var, clean.t, rng)
     E = np.vstack([dynamics.exponents(model.terms), [[0, 0, 0, 0, 1]]])
     coef = np.append(np.asarray(model.coefficients, float), 1.0)

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..progress import Progress
-from .grid import BenchCase, Trial, Variant, _base_config, make_record
+from .grid import BenchCase, Trial, Variant, base_config, make_record
 from .scores import score_trial
 
 try:
@@ -42,10 +42,10 @@ try:
 except ImportError:  # not POSIX: no lock (readers still keep one row per digest)
     fcntl = None  # type: ignore[assignment]
 
-__all__ = ["run_trials", "run_tasks", "crlb_table", "truth_cycles", "store_columns", "read_store",
-           "store_path", "select_rows", "out_lock", "STORE_NAME",
-           "code_fingerprint", "dependency_versions", "NUMERIC_DEPENDENCIES", "store_provenance",
-           "DerivedCache", "unit_crlb"]
+__all__ = ["GridTask", "score_grid_task", "run_trials", "run_tasks", "crlb_table",
+           "truth_cycles", "store_columns", "read_store", "store_path", "select_rows", "out_lock",
+           "STORE_NAME", "code_fingerprint", "dependency_versions", "NUMERIC_DEPENDENCIES",
+           "store_provenance", "DerivedCache", "unit_crlb"]
 
 
 class DerivedCache:
@@ -106,7 +106,7 @@ def crlb_table(cases: list[BenchCase], variants: list[Variant],
             sigma = var.sigma if var.step == 0 else var.step / math.sqrt(12)
             if sigma <= 0:
                 continue
-            dt, t_end, x0, v0 = _base_config(case, var)
+            dt, t_end, x0, v0 = base_config(case, var)
             key = (case, dt, t_end, x0, v0)
             if key not in unit:
                 unit[key] = unit_crlb(case, dt, t_end, x0, v0, cache)
@@ -463,7 +463,7 @@ def out_lock(out: Path) -> Iterator[None]:
 
 
 @dataclass(frozen=True)
-class _GridTask:
+class GridTask:
     """A grid trial with what scoring it needs (the true cycle and the bound)."""
 
     trial: Trial
@@ -480,7 +480,8 @@ class _GridTask:
         return self.trial.digest
 
 
-def _score_grid_task(task: _GridTask) -> dict[str, Any]:
+def score_grid_task(task: GridTask) -> dict[str, Any]:
+    """A grid trial's row: its record made (``grid.make_record``) and its fit scored."""
     record, clean = make_record(task.trial.case, task.trial.variant, task.trial.seed)
     return score_trial(task.trial, record, clean, task.truth_lc, task.bound)
 
@@ -594,9 +595,9 @@ def run_trials(trials: list[Trial], store: Path, truth_lc: dict, crlb: dict, *, 
                scheduler: str | None = None, quiet: bool = False,
                fresh: bool = False) -> tuple[int, float]:
     """Run every grid trial not already in ``store``; returns (trials run now, seconds)."""
-    tasks = [_GridTask(t, truth_lc.get(t.case.name), crlb.get((t.case.name, t.variant.name)))
+    tasks = [GridTask(t, truth_lc.get(t.case.name), crlb.get((t.case.name, t.variant.name)))
              for t in trials]
-    return run_tasks(tasks, store, _score_grid_task, jobs=jobs, scheduler=scheduler,
+    return run_tasks(tasks, store, score_grid_task, jobs=jobs, scheduler=scheduler,
                      quiet=quiet, fresh=fresh)
 
 
