@@ -21,7 +21,7 @@ from ...report import references_section
 from ..grid import Variant, digest, white
 
 __all__ = ["Study", "Task", "fit_row", "AR1", "BASELINE_METHODS", "noise_variant", "header",
-           "write_summary", "fmt", "md_cell"]
+           "write_summary", "fmt", "md_cell", "as_bool", "parse_details"]
 
 
 @dataclass(frozen=True)
@@ -120,3 +120,13 @@ def fmt(v: Any, fmt: str) -> str:
 def md_cell(text: str) -> str:
     """Text for a Markdown table cell (its pipes escaped)."""
     return text.replace("|", "\\|")
+
+
+def as_bool(column: Any) -> Any:
+    """A stored column of flags as booleans (JSON true/false, or "True"/"1" from a CSV)."""
+    return column.astype(str).str.lower().isin(["true", "1"])
+
+
+def parse_details(column: Any) -> list[dict[str, Any]]:
+    """The JSON ``detail`` of each row, parsed ({} where a row has none)."""
+    return [json.loads(d) if isinstance(d, str) and d else {} for d in column]

@@ -21,6 +21,7 @@ from .base import (
     fit_row,
     fmt,
     header,
+    md_cell,
     noise_variant,
     write_summary,
 )
@@ -97,6 +98,9 @@ def _ident_row(task: Task) -> dict[str, Any]:
 
 
 def _report_baselines(out: Path, df, meta: dict[str, Any], cache: Any) -> list[Path]:
+    """The noise-free accuracy, the bound, white and AR(1) noise in CRLB units, and
+    what the two short records identify."""
+    from ...report.bench_report import failures_table
     from ..runner import crlb_table
     from ..scores import aggregate
 
@@ -115,12 +119,25 @@ def _report_baselines(out: Path, df, meta: dict[str, Any], cache: Any) -> list[P
         "Record: Eq. (33), dt = 0.01 s, 30 s, x0 = 0.1 rad, v0 = 0 (3001 samples). "
         f"{n_seeds} seeds per noisy cell. A failure is an error, a failed convergence, an "
         "untrusted result or a damping term of the wrong sign (the one definition every "
-        "study uses); failed fits are left out of bias and spread.", "",
-        "## Noise-free accuracy (% error)", "",
-        "The error of each coefficient in % of its true value (estimate / truth - 1), for "
-        "each method and setting on the noise-free record.", "",
-        "| method | setting | " + " | ".join(n.replace("|", "\\|") for n in names) + " |",
-        "|---|---|" + "---|" * len(names)]
+        "study uses); failed fits are left out of bias and spread.", ""]
+    md += _noise_free_section(fits, names, data)
+    md += _crlb_section(case, variants, bounds, names, truth, data)
+    md += _white_section(agg, names)
+    md += _ar1_section(agg, names, data)
+    md += _identifiability_section(df, case, cache, data)
+    md += ["", "Time per fit: the median ms columns above are the fits' own runtimes in this "
+           "study; timing on its own (warm, repeated) is `python benchmarks/speed.py`.", ""]
+    md += failures_table(fits)
+    return write_summary(out, "baselines", md, data) + [out / "aggregates.csv"]
+
+
+def _noise_free_section(fits, names: list[str], data: dict[str, Any]) -> list[str]:
+    """The % error of each coefficient, per method and setting, on the noise-free record."""
+    md = ["## Noise-free accuracy (% error)", "",
+          "The error of each coefficient in % of its true value (estimate / truth - 1), for "
+          "each method and setting on the noise-free record.", "",
+          "| method | setting | " + " | ".join(md_cell(n) for n in names) + " |",
+          "|---|---|" + "---|" * len(names)]
     clean = fits[fits["variant"] == "white 0"]
     data["noise_free"] = {}
     for label in dict.fromkeys(clean["method"]):
@@ -133,13 +150,19 @@ def _report_baselines(out: Path, df, meta: dict[str, Any], cache: Any) -> list[P
         data["noise_free"][label] = errs
         md.append(f"| {method} | {setting or 'default'} | "
                   + " | ".join(f"{e:+.4f}" for e in errs) + " |")
-    md += ["", "## Cramér–Rao bound (% of the true value; D's and initial state estimated)", "",
-           "The bound rockid computes for each noise level (sigma, rad), beside the same bound "
-           "computed separately, before rockid's code was written (the reference columns, "
-           "with the digits they were given to): the two must agree to those digits.", "",
-           "| sigma | " + " | ".join(n.replace("|", "\\|") for n in names)
-           + "".join(f" | reference {n.replace('|', chr(92) + '|')}" for n in names) + " |",
-           "|---|" + "---|" * (2 * len(names))]
+    return md
+
+
+def _crlb_section(case, variants, bounds, names: list[str], truth: dict[str, float],
+                  data: dict[str, Any]) -> list[str]:
+    """The bound per noise level in % of truth, beside the reference computed apart."""
+    md = ["", "## Cramér–Rao bound (% of the true value; D's and initial state estimated)", "",
+          "The bound rockid computes for each noise level (sigma, rad), beside the same bound "
+          "computed separately, before rockid's code was written (the reference columns, "
+          "with the digits they were given to): the two must agree to those digits.", "",
+          "| sigma | " + " | ".join(md_cell(n) for n in names)
+          + "".join(f" | reference {md_cell(n)}" for n in names) + " |",
+          "|---|" + "---|" * (2 * len(names))]
     data["crlb_pct"] = {}
     for v in variants[1:-1]:
         b = bounds[(case.name, v.name)]
@@ -148,27 +171,30 @@ def _report_baselines(out: Path, df, meta: dict[str, Any], cache: Any) -> list[P
         ref = REFERENCE_CRLB.get(v.sigma)
         refs = [str(x) for x in ref] if ref else ["—"] * len(names)
         md.append(f"| {v.sigma:g} | " + " | ".join([f"{x:.4f}" for x in rel] + refs) + " |")
+    return md
 
-    def eff(g, n: str) -> str:
-        return (f"{fmt(g.loc[n, 'efficiency'], '.2f')} "
-                f"[{fmt(g.loc[n, 'efficiency_ci_lo'], '.2f')}, "
-                f"{fmt(g.loc[n, 'efficiency_ci_hi'], '.2f')}]")
 
-    def term_cell(n: str) -> str:
-        return n.replace("|", "\\|")
+def _efficiency(g, n: str) -> str:
+    """Spread / CRLB of term ``n`` with its 95 % interval (``g``: aggregates by term)."""
+    return (f"{fmt(g.loc[n, 'efficiency'], '.2f')} "
+            f"[{fmt(g.loc[n, 'efficiency_ci_lo'], '.2f')}, "
+            f"{fmt(g.loc[n, 'efficiency_ci_hi'], '.2f')}]")
 
-    from ...report.bench_report import failures_table, rate_cell
 
-    md += ["", "## White noise: bias and spread in CRLB units", "",
-           "One row per noise level (sigma, rad), method and coefficient. **failures**: failed "
-           "fits out of fits, with the 95 % Wilson interval; **bias / CRLB**: the mean error "
-           "over the Cramér–Rao bound; **spread / CRLB**: the standard deviation of the "
-           "estimates over the bound (1 is the bound), with its 95 % interval; **SE / "
-           "spread**: the mean standard error the method reported over the spread (1: the "
-           "reported errors are right, below 1: over-confident); **median ms**: the median "
-           "time of one fit.",
-           "", "| sigma | method | failures | term | bias / CRLB | spread / CRLB [95 %] | "
-           "SE / spread | median ms |", "|---|---|---|---|---|---|---|---|"]
+def _white_section(agg, names: list[str]) -> list[str]:
+    """Bias and spread in CRLB units per white-noise level, method and coefficient."""
+    from ...report.bench_report import rate_cell
+
+    md = ["", "## White noise: bias and spread in CRLB units", "",
+          "One row per noise level (sigma, rad), method and coefficient. **failures**: failed "
+          "fits out of fits, with the 95 % Wilson interval; **bias / CRLB**: the mean error "
+          "over the Cramér–Rao bound; **spread / CRLB**: the standard deviation of the "
+          "estimates over the bound (1 is the bound), with its 95 % interval; **SE / "
+          "spread**: the mean standard error the method reported over the spread (1: the "
+          "reported errors are right, below 1: over-confident); **median ms**: the median "
+          "time of one fit.",
+          "", "| sigma | method | failures | term | bias / CRLB | spread / CRLB [95 %] | "
+          "SE / spread | median ms |", "|---|---|---|---|---|---|---|---|"]
     noisy = agg[(agg["sigma"] > 0) & agg["variant"].str.startswith("white")]
     for (sigma, method), g in noisy.groupby(["sigma", "method"], sort=True):
         g = g.set_index("term")
@@ -176,17 +202,24 @@ def _report_baselines(out: Path, df, meta: dict[str, Any], cache: Any) -> list[P
         for n in names:
             md.append(f"| {sigma:g} | {method} | "
                       f"{rate_cell(int(first['failures']), int(first['trials']))} | "
-                      f"{term_cell(n)} | {fmt(g.loc[n, 'bias_crlb'], '.2f')} | {eff(g, n)} | "
-                      f"{fmt(g.loc[n, 'se_over_spread'], '.2f')} | "
+                      f"{md_cell(n)} | {fmt(g.loc[n, 'bias_crlb'], '.2f')} | "
+                      f"{_efficiency(g, n)} | {fmt(g.loc[n, 'se_over_spread'], '.2f')} | "
                       f"{first['median_runtime_ms']:.1f} |")
-    md += ["", "## AR(1) noise (phi 0.9, sd 0.01 rad): spread, % of truth", "",
-           "Coloured noise: each sample's noise is 0.9 times the last one's plus a fresh "
-           "draw, 0.01 rad standard deviation. **spread %**: the standard deviation of the "
-           "estimates in % of the true value; **spread / white CRLB**: over the bound for "
-           "white noise of the same standard deviation (coloured noise holds less "
-           "information, so the true bound is higher).", "",
-           "| method | failures | term | spread % | spread / white CRLB [95 %] | SE / spread |",
-           "|---|---|---|---|---|---|"]
+    return md
+
+
+def _ar1_section(agg, names: list[str], data: dict[str, Any]) -> list[str]:
+    """The spread under AR(1) noise, against the white-noise bound; ftr's over oe's."""
+    from ...report.bench_report import rate_cell
+
+    md = ["", "## AR(1) noise (phi 0.9, sd 0.01 rad): spread, % of truth", "",
+          "Coloured noise: each sample's noise is 0.9 times the last one's plus a fresh "
+          "draw, 0.01 rad standard deviation. **spread %**: the standard deviation of the "
+          "estimates in % of the true value; **spread / white CRLB**: over the bound for "
+          "white noise of the same standard deviation (coloured noise holds less "
+          "information, so the true bound is higher).", "",
+          "| method | failures | term | spread % | spread / white CRLB [95 %] | SE / spread |",
+          "|---|---|---|---|---|---|"]
     ar = agg[agg["variant"] == AR1.name]
     spreads = {}
     for method, g in ar.groupby("method", sort=True):
@@ -195,16 +228,21 @@ def _report_baselines(out: Path, df, meta: dict[str, Any], cache: Any) -> list[P
         spreads[method] = [float(g.loc[n, "spread_pct"]) for n in names]
         for n in names:
             md.append(f"| {method} | {rate_cell(int(first['failures']), int(first['trials']))} "
-                      f"| {term_cell(n)} | {fmt(g.loc[n, 'spread_pct'], '.3f')} | {eff(g, n)} | "
-                      f"{fmt(g.loc[n, 'se_over_spread'], '.2f')} |")
+                      f"| {md_cell(n)} | {fmt(g.loc[n, 'spread_pct'], '.3f')} | "
+                      f"{_efficiency(g, n)} | {fmt(g.loc[n, 'se_over_spread'], '.2f')} |")
     if "ftr" in spreads and "oe" in spreads:
         ratio = [a / b for a, b in zip(spreads["ftr"], spreads["oe"])]
         data["ar1_ftr_over_oe_spread"] = ratio
         md.append("\nftr spread / oe spread (same records): " + ", ".join(
             f"{n} {x:.2f}" for n, x in zip(names, ratio)))
-    md += ["", "## Which combinations a record identifies (ftr, noise 0.01 rad, seed 0)", ""]
+    return md
+
+
+def _identifiability_section(df, case, cache: Any, data: dict[str, Any]) -> list[str]:
+    """What ftr identifies on the limit-cycle-only and the 10-s record."""
     from ..runner import truth_cycles
 
+    md = ["", "## Which combinations a record identifies (ftr, noise 0.01 rad, seed 0)", ""]
     lc = truth_cycles([case], cache)[case.name]
     data["identifiability"] = {}
     for _, r in df[df["kind"] == "ident"].iterrows():
@@ -228,10 +266,7 @@ def _report_baselines(out: Path, df, meta: dict[str, Any], cache: Any) -> list[P
             text = (f"all three identified (max correlation {corr['value']:+.4f}); "
                     f"standard errors {', '.join(f'{x:.3f}' for x in pct)} % of truth")
         md.append(f"- **{label} (x0 = {d['x0']:.4f} rad, {d['t_end']:g} s)**: {text}")
-    md += ["", "Time per fit: the median ms columns above are the fits' own runtimes in this "
-           "study; timing on its own (warm, repeated) is `python benchmarks/speed.py`.", ""]
-    md += failures_table(fits)
-    return write_summary(out, "baselines", md, data) + [out / "aggregates.csv"]
+    return md
 
 
 STUDY = Study("baselines", _tasks, _row, _report_baselines)

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..grid import white
-from .base import Study, Task, fmt, header, md_cell, write_summary
+from .base import Study, Task, as_bool, fmt, header, md_cell, parse_details, write_summary
 
 #: the bt study: noise levels (rad), the two estimators (label -> settings), the seeds
 BT_LEVELS = (0.0, 0.001, 0.01)
@@ -208,11 +208,9 @@ def _report_bt(out: Path, df, meta: dict[str, Any], cache: Any) -> list[Path]:
     """The bt study's report: first order against the exact map, and the exact map's targets."""
     import pandas as pd
 
-    from ...report.bench_report import rate_cell
-
     df = df.copy()
-    df["failed"] = df["failed"].astype(str).str.lower().isin(["true", "1"])
-    df["detail_d"] = [json.loads(d) if isinstance(d, str) and d else {} for d in df["detail"]]
+    df["failed"] = as_bool(df["failed"])
+    df["detail_d"] = parse_details(df["detail"])
     speed = df[df["kind"] == "bt_speed"]
     df = df[df["kind"] == "bt"]
     methods = [m for m in BT_METHODS if m in set(df["method"])]
@@ -231,10 +229,23 @@ def _report_bt(out: Path, df, meta: dict[str, Any], cache: Any) -> list[Path]:
         "spread (1: the reported errors are right, below 1: over-confident). Time: the fit's "
         "own runtime (median; the bias check's refits and the adequacy check are not in "
         "it). **status**: the method's verdict on the noise-free record (trusted, untrusted "
-        "or error).", "",
-        "## Noise-free: % error per coefficient", "",
-        "| record | method | status | term | % error | ms |", "|---|---|---|---|---|---|"]
-    clean = df[df["sigma"] == 0]
+        "or error).", ""]
+    md += _noise_free_section(df[df["sigma"] == 0], records, methods, data)
+    for sigma in sorted(s for s in df["sigma"].unique() if s > 0):
+        md += _noisy_section(df[df["sigma"] == sigma], sigma, records, methods, data)
+    md += _targets_section(speed, methods, data)
+    md += _failures_section(df)
+    files = write_summary(out, "bt", md, data)
+    cols = [c for c in df.columns if c not in ("detail", "detail_d")]
+    pd.DataFrame(df[cols]).to_csv(out / "bt.csv", index=False)
+    return files + [out / "bt.csv"]
+
+
+def _noise_free_section(clean, records: list[str], methods: list[str],
+                        data: dict[str, Any]) -> list[str]:
+    """The % error of each coefficient per record and method on the noise-free records."""
+    md = ["## Noise-free: % error per coefficient", "",
+          "| record | method | status | term | % error | ms |", "|---|---|---|---|---|---|"]
     for rec in records:
         for m in methods:
             g = clean[(clean["case"] == rec) & (clean["method"] == m)]
@@ -254,47 +265,74 @@ def _report_bt(out: Path, df, meta: dict[str, Any], cache: Any) -> list[Path]:
             data["noise_free"].append({"record": rec, "method": m, "status": r["status"],
                                        "err_pct": pct.tolist(), "terms": names,
                                        "runtime_ms": 1e3 * float(r["runtime_s"])})
-    for sigma in sorted(s for s in df["sigma"].unique() if s > 0):
-        md += ["", f"## White noise {sigma:g} rad", "",
-               "| record | method | failures | coefficient | bias/CRLB [± 95 %] | "
-               "spread/CRLB [95 %] | SE/spread | median ms |",
-               "|---|---|---|---|---|---|---|---|"]
-        noisy = df[df["sigma"] == sigma]
-        for rec in records:
-            for m in methods:
-                g = noisy[(noisy["case"] == rec) & (noisy["method"] == m)]
-                if g.empty:
-                    continue
-                ok = g[~g["failed"]]
-                unit = np.asarray(g["detail_d"].iloc[0]["crlb_unit"], float)
-                cells = _bt_cells(ok, unit, sigma) if len(ok) else {"n": 0}
-                fails = int(g["failed"].sum())
-                entry = {"record": rec, "method": m, "sigma": sigma, "failures": fails,
-                         "trials": int(len(g)), **cells,
-                         "median_ms": 1e3 * float(g["runtime_s"].median())}
-                data["noisy"].append(entry)
-                if cells["n"] < 2:
-                    md.append(f"| {rec} | {m} | {rate_cell(fails, len(g))} | — | — | — | — | "
-                              f"{entry['median_ms']:.1f} |")
-                    continue
-                terms_d = g["detail_d"].iloc[0].get("terms") or [
-                    f"D{i + 1}" for i in range(len(cells["bias_crlb"]))]
-                for n, b, h, x, c, se in zip(terms_d, cells["bias_crlb"], cells["bias_ci"],
-                                             cells["spread_crlb"], cells["spread_ci"],
-                                             cells["se_over_spread"]):
-                    md.append(f"| {rec} | {m} | {rate_cell(fails, len(g))} | {md_cell(n)} | "
-                              f"{b:+.2f} [±{h:.2f}] | {x:.2f} [{c[0]:.2f}, {c[1]:.2f}] | "
-                              f"{fmt(se, '.2f')} | {entry['median_ms']:.1f} |")
-    # the targets set for the exact map before it was built, for each method
-    md += ["", "## Targets set for the exact map", "",
-           "The accuracy, reliability and speed the exact half-cycle map was asked to reach "
-           "before it was built, each judged for both methods: *met* or *NOT met*, with the "
-           "figure it was judged on (D1, D2, D3 = chi, chidot, chidot*|chi|).", "",
-           "| target | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
+    return md
 
-    def verdict(ok: bool | None, text: str) -> str:
-        return "—" if ok is None else f"{'met' if ok else 'NOT met'} ({text})"
 
+def _noisy_section(noisy, sigma: float, records: list[str], methods: list[str],
+                   data: dict[str, Any]) -> list[str]:
+    """Bias and spread in CRLB units per record, method and coefficient at one noise level."""
+    from ...report.bench_report import rate_cell
+
+    md = ["", f"## White noise {sigma:g} rad", "",
+          "| record | method | failures | coefficient | bias/CRLB [± 95 %] | "
+          "spread/CRLB [95 %] | SE/spread | median ms |",
+          "|---|---|---|---|---|---|---|---|"]
+    for rec in records:
+        for m in methods:
+            g = noisy[(noisy["case"] == rec) & (noisy["method"] == m)]
+            if g.empty:
+                continue
+            ok = g[~g["failed"]]
+            unit = np.asarray(g["detail_d"].iloc[0]["crlb_unit"], float)
+            cells = _bt_cells(ok, unit, sigma) if len(ok) else {"n": 0}
+            fails = int(g["failed"].sum())
+            entry = {"record": rec, "method": m, "sigma": sigma, "failures": fails,
+                     "trials": int(len(g)), **cells,
+                     "median_ms": 1e3 * float(g["runtime_s"].median())}
+            data["noisy"].append(entry)
+            if cells["n"] < 2:
+                md.append(f"| {rec} | {m} | {rate_cell(fails, len(g))} | — | — | — | — | "
+                          f"{entry['median_ms']:.1f} |")
+                continue
+            terms_d = g["detail_d"].iloc[0].get("terms") or [
+                f"D{i + 1}" for i in range(len(cells["bias_crlb"]))]
+            for n, b, h, x, c, se in zip(terms_d, cells["bias_crlb"], cells["bias_ci"],
+                                         cells["spread_crlb"], cells["spread_ci"],
+                                         cells["se_over_spread"]):
+                md.append(f"| {rec} | {m} | {rate_cell(fails, len(g))} | {md_cell(n)} | "
+                          f"{b:+.2f} [±{h:.2f}] | {x:.2f} [{c[0]:.2f}, {c[1]:.2f}] | "
+                          f"{fmt(se, '.2f')} | {entry['median_ms']:.1f} |")
+    return md
+
+
+def _verdict(ok: bool | None, text: str) -> str:
+    """A target's cell: *met* or *NOT met* with the figure it was judged on (— untested)."""
+    return "—" if ok is None else f"{'met' if ok else 'NOT met'} ({text})"
+
+
+def _targets_section(speed, methods: list[str], data: dict[str, Any]) -> list[str]:
+    """The targets set for the exact map before it was built, judged for each method."""
+    md = ["", "## Targets set for the exact map", "",
+          "The accuracy, reliability and speed the exact half-cycle map was asked to reach "
+          "before it was built, each judged for both methods: *met* or *NOT met*, with the "
+          "figure it was judged on (D1, D2, D3 = chi, chidot, chidot*|chi|).", "",
+          "| target | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
+    rows = (_noise_free_targets(methods, data) + _noisy_targets(methods, data)
+            + [_speed_target(speed, methods, data)])
+    for label, cells in rows:
+        md.append(f"| {md_cell(label)} | " + " | ".join(cells) + " |")
+    md += ["", f"Warm timing: {BT_SPEED_FITS} fits of the 3001-sample Eq. 33 growth record "
+           f"after {BT_SPEED_WARMUP} untimed ones, in one process after the study's other "
+           "tasks have finished, with the garbage collector off while timing (as timeit "
+           "does); the fit's own runtime (preparation and fit; no bias-check refits). It "
+           "depends on the machine. Bias/CRLB targets use the 20-seed bias, whose 95 % "
+           "interval is given above.", ""]
+    return md
+
+
+def _noise_free_targets(methods: list[str],
+                        data: dict[str, Any]) -> list[tuple[str, list[str]]]:
+    """Each record's noise-free target: every coefficient within its % of the truth."""
     rows: list[tuple[str, list[str]]] = []
     for rec, tgt in BT_TARGETS["noise_free_pct"].items():
         cells = []
@@ -302,42 +340,54 @@ def _report_bt(out: Path, df, meta: dict[str, Any], cache: Any) -> list[Path]:
             e = next((x for x in data["noise_free"] if x["record"] == rec
                       and x["method"] == m), None)
             if e is None or "err_pct" not in e:
-                cells.append(verdict(None if e is None else False, "error"))
+                cells.append(_verdict(None if e is None else False, "error"))
                 continue
             worst = float(np.max(np.abs(e["err_pct"])))
             ok = worst <= tgt and e["status"] == "trusted"
-            cells.append(verdict(ok, f"worst {worst:.2g} %, {e['status']}"))
+            cells.append(_verdict(ok, f"worst {worst:.2g} %, {e['status']}"))
             data["targets"].append({"target": f"noise-free {rec} within {tgt:g} %",
                                     "method": m, "met": ok, "value": worst})
         rows.append((f"noise-free {rec}: every coefficient within {tgt:g} %", cells))
+    return rows
 
-    def noisy_entry(m: str, sigma: float) -> dict[str, Any] | None:
-        return next((x for x in data["noisy"] if x["record"] == "delta80 growth"
-                     and x["method"] == m and x["sigma"] == sigma), None)
 
-    for label, sigma, test in (
-            ("0.001 rad: |bias| of D1 under 1 CRLB", 0.001,
-             lambda e: (abs(e["bias_crlb"][0]) < BT_TARGETS["bias_d1_0.001"],
-                        f"{e['bias_crlb'][0]:+.2f}")),
-            ("0.01 rad: spread within 1.5 CRLB on D1, D2, D3", 0.01,
-             lambda e: (max(e["spread_crlb"]) <= BT_TARGETS["spread_0.01"],
-                        ", ".join(f"D{i + 1} {x:.2f}" for i, x in enumerate(e["spread_crlb"])))),
-            ("0.01 rad: 0 failures", 0.01,
-             lambda e: (e["failures"] == 0, f"{e['failures']} of {e['trials']}")),
-            ("0.01 rad: |bias| under 0.5 CRLB", 0.01,
-             lambda e: (max(abs(b) for b in e["bias_crlb"]) < BT_TARGETS["bias_0.01"],
-                        ", ".join(f"D{i + 1} {b:+.2f}" for i, b in enumerate(e["bias_crlb"]))))):
+#: the noisy targets on Eq. 33 growth: (label, noise level, test of the level's entry ->
+#: (met, the figure it was judged on))
+_NOISY_TARGETS = (
+    ("0.001 rad: |bias| of D1 under 1 CRLB", 0.001,
+     lambda e: (abs(e["bias_crlb"][0]) < BT_TARGETS["bias_d1_0.001"],
+                f"{e['bias_crlb'][0]:+.2f}")),
+    ("0.01 rad: spread within 1.5 CRLB on D1, D2, D3", 0.01,
+     lambda e: (max(e["spread_crlb"]) <= BT_TARGETS["spread_0.01"],
+                ", ".join(f"D{i + 1} {x:.2f}" for i, x in enumerate(e["spread_crlb"])))),
+    ("0.01 rad: 0 failures", 0.01,
+     lambda e: (e["failures"] == 0, f"{e['failures']} of {e['trials']}")),
+    ("0.01 rad: |bias| under 0.5 CRLB", 0.01,
+     lambda e: (max(abs(b) for b in e["bias_crlb"]) < BT_TARGETS["bias_0.01"],
+                ", ".join(f"D{i + 1} {b:+.2f}" for i, b in enumerate(e["bias_crlb"])))))
+
+
+def _noisy_targets(methods: list[str], data: dict[str, Any]) -> list[tuple[str, list[str]]]:
+    """The bias, spread and failure targets on Eq. 33 growth at 0.001 and 0.01 rad."""
+    rows: list[tuple[str, list[str]]] = []
+    for label, sigma, test in _NOISY_TARGETS:
         cells = []
         for m in methods:
-            e = noisy_entry(m, sigma)
+            e = next((x for x in data["noisy"] if x["record"] == "delta80 growth"
+                      and x["method"] == m and x["sigma"] == sigma), None)
             if e is None or "bias_crlb" not in e:
                 cells.append("—")
                 continue
             ok, text = test(e)
-            cells.append(verdict(ok, text))
+            cells.append(_verdict(ok, text))
             data["targets"].append({"target": f"delta80 growth {label}", "method": m,
                                     "met": bool(ok), "value": text})
         rows.append((f"delta80 growth, {label}", cells))
+    return rows
+
+
+def _speed_target(speed, methods: list[str], data: dict[str, Any]) -> tuple[str, list[str]]:
+    """The speed target: a warm fit of the 3001-sample record under 10 ms (medians)."""
     data["speed"] = {}
     cells = []
     for m in methods:
@@ -349,31 +399,25 @@ def _report_bt(out: Path, df, meta: dict[str, Any], cache: Any) -> list[Path]:
         data["speed"][m] = d
         # judged on the medians, noise-free and noisy: a minimum is the best of 15
         # tries, not what a user's fit takes
-        cells.append(verdict(max(d["clean"]["median_ms"], d["noisy"]["median_ms"]) < 10,
-                             f"median noise-free {d['clean']['median_ms']:.1f} ms, at 0.01 "
-                             f"rad {d['noisy']['median_ms']:.1f} ms; min "
-                             f"{d['clean']['min_ms']:.1f}, {d['noisy']['min_ms']:.1f} ms"))
-    rows.append(("bt fit of the 3001-sample record under 10 ms warm", cells))
-    for label, cells in rows:
-        md.append(f"| {md_cell(label)} | " + " | ".join(cells) + " |")
-    md += ["", f"Warm timing: {BT_SPEED_FITS} fits of the 3001-sample Eq. 33 growth record "
-           f"after {BT_SPEED_WARMUP} untimed ones, in one process after the study's other "
-           "tasks have finished, with the garbage collector off while timing (as timeit "
-           "does); the fit's own runtime (preparation and fit; no bias-check refits). It "
-           "depends on the machine. Bias/CRLB targets use the 20-seed bias, whose 95 % "
-           "interval is given above.", ""]
+        cells.append(_verdict(max(d["clean"]["median_ms"], d["noisy"]["median_ms"]) < 10,
+                              f"median noise-free {d['clean']['median_ms']:.1f} ms, at 0.01 "
+                              f"rad {d['noisy']['median_ms']:.1f} ms; min "
+                              f"{d['clean']['min_ms']:.1f}, {d['noisy']['min_ms']:.1f} ms"))
+    return "bt fit of the 3001-sample record under 10 ms warm", cells
+
+
+def _failures_section(df) -> list[str]:
+    """Why fits failed: the first reason per record, method and noise level."""
     bad = df[df["failed"]]
-    if not bad.empty:
-        md += ["## Why fits failed (first reason per record and method)", "",
-               "| record | method | sigma | failed fits | first reason |", "|---|---|---|---|---|"]
-        for (rec, m, sg), g in bad.groupby(["case", "method", "sigma"], sort=True):
-            why = md_cell(str(g["failure"].iloc[0]))[:160]
-            md.append(f"| {rec} | {m} | {sg:g} | {len(g)} | {why} |")
-        md.append("")
-    files = write_summary(out, "bt", md, data)
-    cols = [c for c in df.columns if c not in ("detail", "detail_d")]
-    pd.DataFrame(df[cols]).to_csv(out / "bt.csv", index=False)
-    return files + [out / "bt.csv"]
+    if bad.empty:
+        return []
+    md = ["## Why fits failed (first reason per record and method)", "",
+          "| record | method | sigma | failed fits | first reason |", "|---|---|---|---|---|"]
+    for (rec, m, sg), g in bad.groupby(["case", "method", "sigma"], sort=True):
+        why = md_cell(str(g["failure"].iloc[0]))[:160]
+        md.append(f"| {rec} | {m} | {sg:g} | {len(g)} | {why} |")
+    md.append("")
+    return md
 
 
 STUDY = Study("bt", _tasks, _row, _report_bt, timed=("bt_speed",))

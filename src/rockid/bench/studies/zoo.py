@@ -22,8 +22,10 @@ from .base import (
     BASELINE_METHODS,
     Study,
     Task,
+    as_bool,
     fmt,
     header,
+    parse_details,
     write_summary,
 )
 
@@ -140,14 +142,10 @@ def _report_zoo(out: Path, df, meta: dict[str, Any], cache: Any) -> list[Path]:
     """The zoo report: the count of confidently wrong results, per case and method."""
     import pandas as pd
 
-    from ...cases import CASES
-    from ...report.bench_report import rate_cell
-    from ..scores import spread_interval
-
     df = df.copy()
     for col in ("wrong", "failed"):
-        df[col] = df[col].astype(str).str.lower().isin(["true", "1"])
-    df["detail_d"] = [json.loads(d) if isinstance(d, str) and d else {} for d in df["detail"]]
+        df[col] = as_bool(df[col])
+    df["detail_d"] = parse_details(df["detail"])
     n_wrong = int(df["wrong"].sum())
     trusted = df["status"] == "trusted"
     data: dict[str, Any] = {"confidently_wrong": n_wrong, "results": int(len(df)),
@@ -162,11 +160,29 @@ def _report_zoo(out: Path, df, meta: dict[str, Any], cache: Any) -> list[Path]:
         "its default settings. A result is **confidently wrong** when it exits 0 as "
         "`trusted` and misses a coefficient by more than max(5 %, 4 of its own standard "
         "errors). *untrusted* is an exit-1 result that says why; *error* an exit-2 refusal "
-        "(e.g. bt on even terms, which have no first harmonic).", "",
-        f"## Confidently wrong: {n_wrong} of {len(df)} results "
-        f"({int(trusted.sum())} trusted)", "",
-        "| method | results | trusted | untrusted | errors | confidently wrong |",
-        "|---|---|---|---|---|---|"]
+        "(e.g. bt on even terms, which have no first harmonic).", ""]
+    md += _wrong_section(df, methods, data)
+    clean = df[df["level"] == 0]
+    kinds = [k for k in ("growth", "decay", "cycle", "short", "long")
+             if k in set(clean["record"])]
+    md += _noise_free_section(clean, methods, kinds, data)
+    md += _crlb_units_section(df[(df["level"] == 0.01) & trusted], methods, kinds, data)
+    md += _untrusted_section(df)
+    files = write_summary(out, "zoo", md, data)
+    cols = [c for c in df.columns if c not in ("detail", "detail_d")]
+    pd.DataFrame(df[cols]).to_csv(out / "zoo.csv", index=False)
+    return files + [out / "zoo.csv"]
+
+
+def _wrong_section(df, methods: list[str], data: dict[str, Any]) -> list[str]:
+    """The count of confidently wrong results per method, and each of them."""
+    from ...report.bench_report import rate_cell
+
+    n_wrong = data["confidently_wrong"]
+    md = [f"## Confidently wrong: {n_wrong} of {len(df)} results "
+          f"({data['trusted']} trusted)", "",
+          "| method | results | trusted | untrusted | errors | confidently wrong |",
+          "|---|---|---|---|---|---|"]
     for m in methods:
         g = df[df["method"] == m]
         counts = {s: int((g["status"] == s).sum()) for s in ("trusted", "untrusted", "error")}
@@ -184,20 +200,23 @@ def _report_zoo(out: Path, df, meta: dict[str, Any], cache: Any) -> list[Path]:
             md.append(f"| {r['case']} | {r['record']} | {r['level']:g} | {r['method']} | "
                       f"{int(r['seed'])} | {r['worst_err_pct']:.3g} | "
                       f"{fmt(r['worst_err_se'], '.3g')} |")
-    # noise-free accuracy against the targets of issue 12
-    md += ["", "## Noise-free accuracy against each method's target", "",
-           "Per coefficient, the error against the larger of a share of its value and a "
-           "multiple of its CRLB at noise 1 % of the cycle amplitude (targets: ftr and oe "
-           "0.1 % or 0.2 CRLB, ee 1 % or 1 CRLB, bt 0.5 % or 1 CRLB, sindy 5 %). A cell "
-           "reads *pass* (every coefficient within the target), *miss* with the worst "
-           "error in % (the result was trusted), or *untrusted*/*error* (exit 1/2, the "
-           "method said why). One row per case, one column per record.",
-           ""]
-    clean = df[df["level"] == 0]
-    kinds = [k for k in ("growth", "decay", "cycle", "short", "long")
-             if k in set(clean["record"])]
+    return md
+
+
+def _noise_free_section(clean, methods: list[str], kinds: list[str],
+                        data: dict[str, Any]) -> list[str]:
+    """Noise-free accuracy against the targets of issue 12: one table per method."""
+    from ...cases import CASES
+
+    md = ["", "## Noise-free accuracy against each method's target", "",
+          "Per coefficient, the error against the larger of a share of its value and a "
+          "multiple of its CRLB at noise 1 % of the cycle amplitude (targets: ftr and oe "
+          "0.1 % or 0.2 CRLB, ee 1 % or 1 CRLB, bt 0.5 % or 1 CRLB, sindy 5 %). A cell "
+          "reads *pass* (every coefficient within the target), *miss* with the worst "
+          "error in % (the result was trusted), or *untrusted*/*error* (exit 1/2, the "
+          "method said why). One row per case, one column per record.",
+          ""]
     for m in methods:
-        tgt_pct, tgt_crlb = ZOO_TARGETS[m]
         md += [f"### {m}", "", "| case | " + " | ".join(kinds) + " |",
                "|---|" + "---|" * len(kinds)]
         for name in CASES:
@@ -208,73 +227,90 @@ def _report_zoo(out: Path, df, meta: dict[str, Any], cache: Any) -> list[Path]:
                 if g.empty:
                     cells.append("—")
                     continue
-                r = g.iloc[0]
-                if r["status"] != "trusted":
-                    cells.append(r["status"])
-                    verdict = r["status"]
-                else:
-                    d = r["detail_d"]
-                    truth = np.asarray(d["truth"])
-                    est = np.asarray(d["estimate"])
-                    bound = 0.01 * zoo_amplitude(CASES[name]) * np.asarray(
-                        d["crlb_unit"], float)
-                    allow = np.maximum(tgt_pct / 100 * np.abs(truth),
-                                       tgt_crlb * np.nan_to_num(bound, nan=0.0))
-                    ok = bool(np.all(np.abs(est - truth) <= allow))
-                    verdict = "pass" if ok else f"miss {r['worst_err_pct']:.2g} %"
-                    cells.append(verdict)
+                verdict = _noise_free_verdict(g.iloc[0], m, CASES[name])
+                cells.append(verdict)
                 data["noise_free"].append({"case": name, "record": kind, "method": m,
                                            "verdict": verdict})
             md.append(f"| {name} | " + " | ".join(cells) + " |")
         md.append("")
-    # noisy: rms error over the seeds in CRLB units, trusted results only
-    md += ["## At noise 0.01 of the amplitude: rms error / CRLB (trusted results)", "",
-           "The root-mean-square error of each coefficient over the seeds, divided by the "
-           "Cramér–Rao bound of that record (1 = the bound), worst coefficient, with the "
-           "95 % chi-square interval; a few seeds per cell, so the intervals are wide: the "
-           "50-seed efficiencies on delta80 are in `reports/baselines/`.", "",
-           "| case | record | " + " | ".join(methods) + " |",
-           "|---|---|" + "---|" * len(methods)]
-    noisy = df[(df["level"] == 0.01) & trusted]
+    return md
+
+
+def _noise_free_verdict(r, method: str, case: Any) -> str:
+    """*pass* or *miss N %* of a trusted noise-free result against the method's target;
+    its status where it is not trusted."""
+    if r["status"] != "trusted":
+        return r["status"]
+    tgt_pct, tgt_crlb = ZOO_TARGETS[method]
+    d = r["detail_d"]
+    truth = np.asarray(d["truth"])
+    est = np.asarray(d["estimate"])
+    bound = 0.01 * zoo_amplitude(case) * np.asarray(d["crlb_unit"], float)
+    allow = np.maximum(tgt_pct / 100 * np.abs(truth), tgt_crlb * np.nan_to_num(bound, nan=0.0))
+    ok = bool(np.all(np.abs(est - truth) <= allow))
+    return "pass" if ok else f"miss {r['worst_err_pct']:.2g} %"
+
+
+def _crlb_units_section(noisy, methods: list[str], kinds: list[str],
+                        data: dict[str, Any]) -> list[str]:
+    """At noise 0.01 of the amplitude: the worst rms error / CRLB of the trusted results."""
+    from ...cases import CASES
+
+    md = ["## At noise 0.01 of the amplitude: rms error / CRLB (trusted results)", "",
+          "The root-mean-square error of each coefficient over the seeds, divided by the "
+          "Cramér–Rao bound of that record (1 = the bound), worst coefficient, with the "
+          "95 % chi-square interval; a few seeds per cell, so the intervals are wide: the "
+          "50-seed efficiencies on delta80 are in `reports/baselines/`.", "",
+          "| case | record | " + " | ".join(methods) + " |",
+          "|---|---|" + "---|" * len(methods)]
     for name in CASES:
         for kind in kinds:
             cells = []
             for m in methods:
                 g = noisy[(noisy["case"] == name) & (noisy["record"] == kind)
                           & (noisy["method"] == m)]
-                if g.empty:
+                cell = _rms_over_crlb(g) if not g.empty else None
+                if cell is None:
                     cells.append("—")
                     continue
-                errs = np.array([np.asarray(d["estimate"]) - np.asarray(d["truth"])
-                                 for d in g["detail_d"]])
-                bound = np.asarray(g["detail_d"].iloc[0]["crlb_unit"], float) * float(
-                    g["sigma"].iloc[0])
-                rms = np.sqrt(np.mean(errs**2, axis=0)) / bound
-                if not np.any(np.isfinite(rms)):
-                    cells.append("—")
-                    continue
-                j = int(np.nanargmax(rms))
-                # an rms about the truth has n degrees of freedom (a spread has n - 1)
-                lo, hi = spread_interval(float(rms[j]), len(g) + 1)
-                cells.append(f"{rms[j]:.2g} [{lo:.2g}, {hi:.2g}] (n={len(g)})")
+                rms, lo, hi = cell
+                cells.append(f"{rms:.2g} [{lo:.2g}, {hi:.2g}] (n={len(g)})")
                 data["crlb_units"].append({"case": name, "record": kind, "method": m,
-                                           "worst_rms_over_crlb": float(rms[j]),
+                                           "worst_rms_over_crlb": rms,
                                            "ci": [lo, hi], "n": int(len(g))})
             if any(c != "—" for c in cells):
                 md.append(f"| {name} | {kind} | " + " | ".join(cells) + " |")
-    # why results were untrusted or refused: the first reason per method and case
-    md += ["", "## Why results were untrusted or refused (first reason per case and method)",
-           "", "| case | method | untrusted | errors | first reason |", "|---|---|---|---|---|"]
+    return md
+
+
+def _rms_over_crlb(g) -> tuple[float, float, float] | None:
+    """(worst rms error / CRLB over the coefficients, its 95 % interval) of one cell's
+    results; None where no coefficient has a bound."""
+    from ..scores import spread_interval
+
+    errs = np.array([np.asarray(d["estimate"]) - np.asarray(d["truth"])
+                     for d in g["detail_d"]])
+    bound = np.asarray(g["detail_d"].iloc[0]["crlb_unit"], float) * float(g["sigma"].iloc[0])
+    rms = np.sqrt(np.mean(errs**2, axis=0)) / bound
+    if not np.any(np.isfinite(rms)):
+        return None
+    j = int(np.nanargmax(rms))
+    # an rms about the truth has n degrees of freedom (a spread has n - 1)
+    lo, hi = spread_interval(float(rms[j]), len(g) + 1)
+    return float(rms[j]), lo, hi
+
+
+def _untrusted_section(df) -> list[str]:
+    """Why results were untrusted or refused: the first reason per case and method."""
+    md = ["", "## Why results were untrusted or refused (first reason per case and method)",
+          "", "| case | method | untrusted | errors | first reason |", "|---|---|---|---|---|"]
     bad = df[df["status"] != "trusted"]
     for (name, m), g in bad.groupby(["case", "method"], sort=True):
         why = str(g["failure"].iloc[0]).replace("|", "\\|")[:140]
         md.append(f"| {name} | {m} | {int((g['status'] == 'untrusted').sum())} | "
                   f"{int((g['status'] == 'error').sum())} | {why} |")
     md.append("")
-    files = write_summary(out, "zoo", md, data)
-    cols = [c for c in df.columns if c not in ("detail", "detail_d")]
-    pd.DataFrame(df[cols]).to_csv(out / "zoo.csv", index=False)
-    return files + [out / "zoo.csv"]
+    return md
 
 
 STUDY = Study("zoo", _tasks, _zoo_row, _report_zoo)
