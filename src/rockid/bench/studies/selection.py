@@ -173,11 +173,11 @@ def _truth_correlation(case: Any, rec: Any, cycles: int) -> float:
 
 def _truth_min_share(case: Any, rec: Any) -> float:
     """The smallest share of the moment a true term carries on the noise-free record
-    (selection's own measure, ``selection._term_shares``)."""
+    (selection's own measure, ``selection.shares.term_shares``)."""
     from ...prepare import prepare
-    from ...selection import _term_shares
+    from ...selection.shares import term_shares
 
-    shares = _term_shares(prepare(rec), list(case.model.names),
+    shares = term_shares(prepare(rec), list(case.model.names),
                           list(case.model.coefficients), case.model.trim)
     return float(np.min(shares))
 
@@ -235,7 +235,7 @@ def _zoo_select_row(task: Task) -> dict[str, Any]:
 def _rival_row(task: Task) -> dict[str, Any]:
     """Whether ee's own regression leaves less residual with the truth than its confounder."""
     from ...estimators import get_estimator
-    from ...selection import _fit
+    from ...selection.search import fit_columns
     from ...terms import parse_terms
 
     rec = _selection_record(task)
@@ -244,7 +244,7 @@ def _rival_row(task: Task) -> dict[str, Any]:
     rival = [names.index(n) for n in ("chi", "chidot", "chi^2*chidot")]
     t0 = time.perf_counter()
     X, y, _ = get_estimator("ee").regression(rec, parse_terms(CANDIDATES))
-    hit = bool(_fit(X, y, true_cols)["rss"] < _fit(X, y, rival)["rss"])
+    hit = bool(fit_columns(X, y, true_cols)["rss"] < fit_columns(X, y, rival)["rss"])
     return {"key": task.key, "kind": "rival", "case": task.case, "variant": task.variant,
             "sigma": noise_variant(task.variant).sigma, "label": task.label,
             "seed": task.seed, "failed": False, "failure": "", "hit": hit,
