@@ -111,25 +111,47 @@ def _select_with(method: str, record: RollRecord, candidates: str | list[str],
                    n_effective="auto" if reg.residuals == "coloured" else None,
                    share_X=time_columns(prepared, terms, reg.trim, len(extra)))
     if extra:
-        sel.selected_terms = [t for t in sel.selected_terms if t not in extra]
-        sel.coefficients = {k: v for k, v in sel.coefficients.items() if k not in extra}
-        sel.candidates = names
-        for alt in sel.alternatives:
-            alt["terms"] = [t for t in alt["terms"] if t not in extra]
+        _drop_nuisance(sel, names, extra)
     sel.trim = float(reg.trim)
     sel.prepared = prepared
-    # the model of every usable candidate (and the nuisance columns), the yardstick
-    aside = {a["term"] for a in sel.set_aside}
+    sel.full_model = _full_model(reg, names, extra, sel.set_aside)
+    sel.validation = validate(prepared, sel.selected_terms, sel.coefficients,
+                              sel.full_model, sel.trim)
+    sel.alternatives = _shown_alternatives(sel, extra)
+    verdict(sel)
+    return sel
+
+
+def _drop_nuisance(sel: Selection, names: list[str], extra: list[str]) -> None:
+    """The nuisance columns (ftr's end terms) out of the choice and its alternatives."""
+    sel.selected_terms = [t for t in sel.selected_terms if t not in extra]
+    sel.coefficients = {k: v for k, v in sel.coefficients.items() if k not in extra}
+    sel.candidates = names
+    for alt in sel.alternatives:
+        alt["terms"] = [t for t in alt["terms"] if t not in extra]
+
+
+def _full_model(reg: Any, names: list[str], extra: list[str],
+                set_aside: list[dict[str, Any]]) -> dict[str, float]:
+    """The model of every usable candidate (fitted with the nuisance columns), the
+    validation's yardstick."""
+    aside = {a["term"] for a in set_aside}
     cols = [j for j, nm in enumerate(names + extra) if nm not in aside]
     full = fit_columns(reg.X, reg.y, cols)
     full_coef = {(names + extra)[j]: float(c) for j, c in zip(cols, full["coef"])}
-    sel.full_model = {k: v for k, v in full_coef.items() if k not in extra}
-    sel.validation = validate(prepared, sel.selected_terms, sel.coefficients,
-                              sel.full_model, sel.trim)
-    # a term kept out by the PSE alone is an alternative only where it shows in the judge
-    # every model faces, the simulation: a term the method's own regression error makes
-    # "significant" (chi^2*chidot beside Eq. 33's terms in ftr, F 30-190) does not
-    # improve it; chi*chidot^2 of the Nayfeh-Elzebda-Mook model does
+    return {k: v for k, v in full_coef.items() if k not in extra}
+
+
+def _shown_alternatives(sel: Selection, extra: list[str]) -> list[dict[str, Any]]:
+    """The alternatives, less those kept out by the PSE alone that the simulation does
+    not show.
+
+    A term kept out by the PSE alone is an alternative only where it shows in the judge
+    every model faces, the simulation: a term the method's own regression error makes
+    "significant" (chi^2*chidot beside Eq. 33's terms in ftr, F 30-190) does not
+    improve it; chi*chidot^2 of the Nayfeh-Elzebda-Mook model does.
+    """
+    prepared = sel.prepared
     base_miss = (sel.validation or {}).get("rms")
     kept = []
     for alt in sel.alternatives:
@@ -145,9 +167,7 @@ def _select_with(method: str, record: RollRecord, candidates: str | list[str],
             alt["why"] += (f"; with it the simulation misses by {m_k:.3g} rad rms instead of "
                            f"{base_miss:.3g}")
         kept.append(alt)
-    sel.alternatives = kept
-    verdict(sel)
-    return sel
+    return kept
 
 
 def _select_auto(record: RollRecord, candidates: str | list[str], **kw: Any) -> Selection:

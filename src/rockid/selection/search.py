@@ -222,95 +222,20 @@ def stepwise(X: np.ndarray, y: np.ndarray, names: list[str], *, f_in: float = 4.
     if f_out > f_in:
         raise InputError("stepwise: f_out must not exceed f_in (the path could cycle)")
     usable, aside = screen(X, names, collinear)
-    if isinstance(force, str) and force == "linear":
-        forced = [j for j in usable if names[j] in ("chi", "chidot")]
-    else:
-        unknown = [f for f in force if f not in names]
-        if unknown:
-            raise InputError(f"stepwise: forced term(s) {', '.join(unknown)} are not candidates")
-        forced = [names.index(f) for f in force if names.index(f) in usable]
+    forced = _forced_columns(force, names, usable)
     if sigma2_max is None:
         base = fit_columns(X, y, forced)
         sigma2_max = base["rss"] / n if forced else float(np.mean((y - y.mean()) ** 2))
-    tss = float(y @ y)  # no intercept unless the constant term is a candidate
     if n_effective == "auto":
         n_pen = effective_samples(X, y, usable)
     elif n_effective is None:
         n_pen = float(n)
     else:
         n_pen = float(n_effective)
-
-    S = X if share_X is None else np.asarray(share_X, dtype=float)
-
-    def shares(cols: list[int], coef: np.ndarray) -> np.ndarray:
-        if not cols:
-            return np.empty(0)
-        parts = S[:, cols] * coef
-        total = math.sqrt(float(np.mean(parts.sum(axis=1) ** 2))) or 1.0
-        return np.sqrt(np.mean(parts**2, axis=0)) / total
-
-    def record(action: str, term: str | None, cols: list[int], fval: float | None) -> Step:
-        fit = fit_columns(X, y, cols, coloured)
-        mse = fit["rss"] / n
-        enter = {}
-        for j in usable:
-            if j in cols:
-                continue
-            # partial F of a candidate = t^2 of its coefficient in the enlarged model
-            enter[names[j]] = float(fit_columns(X, y, cols + [j], coloured)["t2"][-1])
-        remove = {names[j]: float(t) for j, t in zip(cols, fit["t2"])}
-        step = Step(action, term, [names[j] for j in cols], fval,
-                    1 - fit["rss"] / tss if tss > 0 else 0.0, mse,
-                    mse + sigma2_max * len(cols) / n_pen, fit["press"], enter, remove)
-        step.share = dict(zip(step.terms, shares(cols, fit["coef"]).tolist()))  # type: ignore[attr-defined]
-        return step
-
-    cols = list(forced)
-    steps = [record("start", None, cols, None)]
-    visited = {tuple(sorted(cols))}
-    for _ in range(max_steps):
-        last = steps[-1]
-        entered = None
-        for name in sorted(last.f_to_enter, key=last.f_to_enter.get, reverse=True):
-            if last.f_to_enter[name] <= f_in:
-                break
-            j = names.index(name)
-            trial = cols + [j]
-            if tuple(sorted(trial)) in visited:
-                continue
-            fit = fit_columns(X, y, trial)
-            pse = fit["rss"] / n + sigma2_max * len(trial) / n_pen
-            if pse >= last.pse or shares(trial, fit["coef"])[-1] < min_share:
-                continue
-            entered = name
-            cols = trial
-            visited.add(tuple(sorted(cols)))
-            steps.append(record("enter", name, cols, last.f_to_enter[name]))
-            break
-        if entered is None:
-            # no entry: try exchanging a free term for an outside candidate of the same
-            # model size (the PSE then falls with the RSS). Without it the survivor of two
-            # near-collinear candidates is whichever entered first: chi*chidot^2 before
-            # chi^3 on a Nayfeh-type record, 4.5x the residual of the true model
-            swap = _best_swap(X, y, cols, usable, forced, last.mse * n, visited, min_share,
-                              shares)
-            if swap is None:
-                break
-            out_j, in_k = swap
-            cols = [m for m in cols if m != out_j] + [in_k]
-            visited.add(tuple(sorted(cols)))
-            steps.append(record("swap", f"{names[out_j]} -> {names[in_k]}", cols, None))
-        while True:  # backward removal after each entry
-            last = steps[-1]
-            share = last.share  # type: ignore[attr-defined]
-            free = [t for t in last.terms if names.index(t) not in forced]
-            weak = [t for t in free if last.f_to_remove[t] < f_out or share[t] < min_share]
-            if not weak:
-                break
-            worst = min(weak, key=lambda t: (share[t] >= min_share, last.f_to_remove[t]))
-            cols = [j for j in cols if names[j] != worst]
-            visited.add(tuple(sorted(cols)))
-            steps.append(record("remove", worst, cols, last.f_to_remove[worst]))
+    search = _Search(X, y, names, X if share_X is None else np.asarray(share_X, dtype=float),
+                     usable, forced, coloured, sigma2_max, n_pen,
+                     float(y @ y))  # no intercept unless the constant term is a candidate
+    steps = search.walk(f_in, f_out, min_share, max_steps)
     final = steps[-1]
     chosen = [names.index(t) for t in final.terms]
     fit = fit_columns(X, y, chosen)
@@ -318,13 +243,133 @@ def stepwise(X: np.ndarray, y: np.ndarray, names: list[str], *, f_in: float = 4.
                     {names[j]: float(c) for j, c in zip(chosen, fit["coef"])}, steps, aside,
                     final.pse)
     sel.n_effective = n_pen
-
-    def pse(cols: list[int]) -> float:
-        return fit_columns(X, y, cols)["rss"] / n + sigma2_max * len(cols) / n_pen
-
-    sel.alternatives = _alternatives(X, y, S, names, chosen, usable, forced, coloured, f_in,
-                                     min_share, pse, n_pen)
+    sel.alternatives = _alternatives(X, y, search.S, names, chosen, usable, forced, coloured,
+                                     f_in, min_share, search.pse_of, n_pen)
     return sel
+
+
+def _forced_columns(force: list[str] | str, names: list[str], usable: list[int]) -> list[int]:
+    """The usable columns always in the model: chi and chidot for ``"linear"``, else the
+    named ones (each must be a candidate)."""
+    if isinstance(force, str) and force == "linear":
+        return [j for j in usable if names[j] in ("chi", "chidot")]
+    unknown = [f for f in force if f not in names]
+    if unknown:
+        raise InputError(f"stepwise: forced term(s) {', '.join(unknown)} are not candidates")
+    return [names.index(f) for f in force if names.index(f) in usable]
+
+
+@dataclass
+class _Search:
+    """One stepwise search: the regression, its usable and forced columns, the share
+    columns ``S``, the PSE's penalty (``sigma2_max`` over ``n_pen`` per term) and the
+    total sum of squares ``tss`` of R^2."""
+
+    X: np.ndarray
+    y: np.ndarray
+    names: list[str]
+    S: np.ndarray
+    usable: list[int]
+    forced: list[int]
+    coloured: bool
+    sigma2_max: float
+    n_pen: float
+    tss: float
+
+    def shares(self, cols: list[int], coef: np.ndarray) -> np.ndarray:
+        """Each term's share of the fitted output on the share columns."""
+        if not cols:
+            return np.empty(0)
+        parts = self.S[:, cols] * coef
+        total = math.sqrt(float(np.mean(parts.sum(axis=1) ** 2))) or 1.0
+        return np.sqrt(np.mean(parts**2, axis=0)) / total
+
+    def pse_of(self, cols: list[int]) -> float:
+        """The PSE of the model of ``cols``."""
+        return (fit_columns(self.X, self.y, cols)["rss"] / self.y.size
+                + self.sigma2_max * len(cols) / self.n_pen)
+
+    def step(self, action: str, term: str | None, cols: list[int],
+             fval: float | None) -> Step:
+        """The step to the model of ``cols``: its fit, and the partial F of every
+        candidate outside (to enter) and every term inside (to remove)."""
+        X, y, names, n = self.X, self.y, self.names, self.y.size
+        fit = fit_columns(X, y, cols, self.coloured)
+        mse = fit["rss"] / n
+        enter = {}
+        for j in self.usable:
+            if j in cols:
+                continue
+            # partial F of a candidate = t^2 of its coefficient in the enlarged model
+            enter[names[j]] = float(fit_columns(X, y, cols + [j], self.coloured)["t2"][-1])
+        remove = {names[j]: float(t) for j, t in zip(cols, fit["t2"])}
+        step = Step(action, term, [names[j] for j in cols], fval,
+                    1 - fit["rss"] / self.tss if self.tss > 0 else 0.0, mse,
+                    mse + self.sigma2_max * len(cols) / self.n_pen, fit["press"], enter, remove)
+        step.share = dict(zip(step.terms, self.shares(cols, fit["coef"]).tolist()))  # type: ignore[attr-defined]
+        return step
+
+    def walk(self, f_in: float, f_out: float, min_share: float, max_steps: int) -> list[Step]:
+        """The path from the forced terms: an entry (or else a swap) at a time, each
+        followed by the removals it calls for, until neither is possible."""
+        names = self.names
+        cols = list(self.forced)
+        steps = [self.step("start", None, cols, None)]
+        visited = {tuple(sorted(cols))}
+        for _ in range(max_steps):
+            last = steps[-1]
+            entered = self._entry(last, cols, visited, f_in, min_share)
+            if entered is not None:
+                cols = cols + [names.index(entered)]
+                visited.add(tuple(sorted(cols)))
+                steps.append(self.step("enter", entered, cols, last.f_to_enter[entered]))
+            else:
+                # no entry: try exchanging a free term for an outside candidate of the same
+                # model size (the PSE then falls with the RSS). Without it the survivor of
+                # two near-collinear candidates is whichever entered first: chi*chidot^2
+                # before chi^3 on a Nayfeh-type record, 4.5x the residual of the true model
+                swap = _best_swap(self.X, self.y, cols, self.usable, self.forced,
+                                  last.mse * self.y.size, visited, min_share, self.shares)
+                if swap is None:
+                    break
+                out_j, in_k = swap
+                cols = [m for m in cols if m != out_j] + [in_k]
+                visited.add(tuple(sorted(cols)))
+                steps.append(self.step("swap", f"{names[out_j]} -> {names[in_k]}", cols, None))
+            # backward removal after each entry
+            while (worst := self._weakest(steps[-1], f_out, min_share)) is not None:
+                last = steps[-1]
+                cols = [j for j in cols if names[j] != worst]
+                visited.add(tuple(sorted(cols)))
+                steps.append(self.step("remove", worst, cols, last.f_to_remove[worst]))
+        return steps
+
+    def _entry(self, last: Step, cols: list[int], visited: set[tuple[int, ...]], f_in: float,
+               min_share: float) -> str | None:
+        """The candidate to enter: the largest partial F above ``f_in`` whose model is new,
+        lowers the PSE and gives the term at least ``min_share``; None if there is none."""
+        for name in sorted(last.f_to_enter, key=last.f_to_enter.get, reverse=True):
+            if last.f_to_enter[name] <= f_in:
+                break
+            trial = cols + [self.names.index(name)]
+            if tuple(sorted(trial)) in visited:
+                continue
+            fit = fit_columns(self.X, self.y, trial)
+            pse = fit["rss"] / self.y.size + self.sigma2_max * len(trial) / self.n_pen
+            if pse >= last.pse or self.shares(trial, fit["coef"])[-1] < min_share:
+                continue
+            return name
+        return None
+
+    def _weakest(self, last: Step, f_out: float, min_share: float) -> str | None:
+        """The free term to remove: below ``f_out`` or ``min_share`` (a negligible share
+        first, then the least partial F); None if every free term holds."""
+        share = last.share  # type: ignore[attr-defined]
+        free = [t for t in last.terms if self.names.index(t) not in self.forced]
+        weak = [t for t in free if last.f_to_remove[t] < f_out or share[t] < min_share]
+        if not weak:
+            return None
+        return min(weak, key=lambda t: (share[t] >= min_share, last.f_to_remove[t]))
 
 
 def _best_swap(X: np.ndarray, y: np.ndarray, cols: list[int], usable: list[int],
