@@ -83,9 +83,9 @@ def eff_cell(g: Any, term: str) -> str:
             f"{_f(g.loc[term, 'efficiency_ci_hi'], '.2f')}]")
 
 
-def _md(name: str) -> str:
-    """A term name safe inside a Markdown table cell."""
-    return name.replace("|", "\\|")
+def md_cell(text: str) -> str:
+    """Text for a Markdown table cell (its pipes escaped): a term name, a reason."""
+    return text.replace("|", "\\|")
 
 
 def _f(v: float, fmt: str = ".3g") -> str:
@@ -144,11 +144,11 @@ def write_report(out: Path, trials, agg, meta: dict[str, Any], cache: Any = None
                 for t in terms:
                     md.append(f"| {sigma:g} | {method} | "
                               f"{rate_cell(int(first['failures']), int(first['trials']))} | "
-                              f"{_md(t)} | {_f(g.loc[t, 'bias_pct'], '+.3f')} | "
+                              f"{md_cell(t)} | {_f(g.loc[t, 'bias_pct'], '+.3f')} | "
                               f"{_f(g.loc[t, 'spread_pct'])} | {eff_cell(g, t)} | "
                               f"{first['median_runtime_ms']:.1f} |")
             md += ["", "The Cramér–Rao bound itself, in % of the true value:", "",
-                   "| sigma | " + " | ".join(_md(t) for t in terms) + " |",
+                   "| sigma | " + " | ".join(md_cell(t) for t in terms) + " |",
                    "|---|" + "---|" * len(terms)]
             for s, g in white[white["method"] == white["method"].iloc[0]].groupby("sigma"):
                 if s > 0:
@@ -177,7 +177,7 @@ def write_report(out: Path, trials, agg, meta: dict[str, Any], cache: Any = None
             for (variant, method), g in other.groupby(["variant", "method"], sort=True):
                 g = g.set_index("term")
                 for t in terms:
-                    md.append(f"| {variant} | {method} | {_md(t)} | "
+                    md.append(f"| {variant} | {method} | {md_cell(t)} | "
                               f"{_f(g.loc[t, 'spread_pct'])} | {eff_cell(g, t)} |")
             md.append("")
         figs = _figures(out, case, ga, trials[trials["case"] == case], meta, cache)

@@ -5,7 +5,9 @@ is a :class:`Study`: its task list, the row of one task, and the report built
 from the store's rows. Its tasks are grid trials (``runner.GridTask``, scored by
 :func:`fit_row`) or :class:`Task` s; every row comes from the engine
 (``runner.run_tasks``: processes or Dask, a store flushed per task, resumable).
-The Markdown helpers here give every report the same header, cells and files.
+The Markdown helpers here give every report the same header, cells and files
+(``md_cell`` and ``fmt`` beside ``report.bench_report``'s ``rate_cell`` and
+``failures_table``).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from ...report import references_section
+from ...report.bench_report import md_cell
 from ..grid import Variant, digest, white
 
 __all__ = ["Study", "Task", "fit_row", "AR1", "BASELINE_METHODS", "noise_variant", "header",
@@ -115,11 +118,6 @@ def write_summary(out: Path, name: str, md: list[str], data: Any) -> list[Path]:
 def fmt(v: Any, fmt: str) -> str:
     """``v`` formatted, or a dash where it is missing or not finite."""
     return "—" if v is None or not math.isfinite(float(v)) else format(float(v), fmt)
-
-
-def md_cell(text: str) -> str:
-    """Text for a Markdown table cell (its pipes escaped)."""
-    return text.replace("|", "\\|")
 
 
 def as_bool(column: Any) -> Any:
